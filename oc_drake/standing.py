@@ -1,0 +1,167 @@
+"""Standing under joint PD: a static feedforward and an ankle balance feedback, in numpy.
+
+The G1's published gains (10 Hz natural frequency) are soft: the two ankles together give
+about 57 N m/rad of pitch stiffness, while the robot's weight tips it over the ankles with
+about ``m g h`` = 35 kg x 9.81 x 0.7 m = 240 N m/rad. Plain PD toward a standing pose
+therefore cannot hold the robot up (it falls forward in about 1.5 s in both simulators,
+measured). Two terms, both expressed as offsets of the PD position targets so that the
+same joint PD inputs of Drake and MuJoCo carry them:
+
+1. A static feedforward: the joint torques that hold the pose in double support, with
+   half the weight on each foot and each foot's centre of pressure under the centre of
+   mass; the target moves by ``tau / kp``.
+2. A balance feedback: the ankles' pitch and roll targets move with the horizontal
+   offset and velocity of the pelvis from where it started over the feet (an ankle
+   strategy), and the waist holds the torso upright (the waist pitch PD, 28.5 N m/rad, is
+   about as stiff as gravity tips the 13 kg upper body, so without it the torso sinks back
+   over about 4 s, measured).
+
+Used by the standing demo and tests; the assisted executor and the policy replace it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from oc_drake.kinematics import ForwardKinematics
+from oc_drake.models import g1
+from oc_drake.spatial import quat_to_rotation, yaw_of_rotation, yaw_rotation
+from oc_drake.state import RobotState
+
+FloatArray = NDArray[np.float64]
+GRAVITY = np.array([0.0, 0.0, -9.81])
+
+
+class _MassModel:
+    """Every massive link of the G1, its joint chain, for static torques."""
+
+    def __init__(self) -> None:
+        d = g1.g1_description()
+        self.links = [name for name, link in d.links.items() if link.inertial is not None and link.inertial.mass > 0]
+        self.fk = ForwardKinematics(self.links)
+        self.mass = np.array([d.links[n].inertial.mass for n in self.links])  # type: ignore[union-attr]
+        self.com = np.array([d.links[n].inertial.com for n in self.links])  # type: ignore[union-attr]
+        by_child = {j.child: j for j in d.joints}
+        # For each canonical joint: the link it moves and which links are distal to it.
+        self.joint_child = [d.joint(j).child for j in g1.JOINT_NAMES]
+        self.joint_fk = ForwardKinematics(self.joint_child)
+        self.axes = np.array([d.joint(j).axis for j in g1.JOINT_NAMES])
+        distal = np.zeros((g1.NUM_JOINTS, len(self.links)), dtype=bool)
+        for b, link in enumerate(self.links):
+            chain = link
+            while chain != d.root:
+                joint = by_child[chain]
+                if joint.name in g1.JOINT_INDEX:
+                    distal[g1.JOINT_INDEX[joint.name], b] = True
+                chain = joint.parent
+        self.distal = distal
+        self.total_mass = float(self.mass.sum())
+
+
+_MASS_MODEL: _MassModel | None = None
+
+
+def _mass_model() -> _MassModel:
+    global _MASS_MODEL
+    if _MASS_MODEL is None:
+        _MASS_MODEL = _MassModel()
+    return _MASS_MODEL
+
+
+def center_of_mass(state: RobotState) -> FloatArray:
+    """(3,) whole-body centre of mass in the world, m."""
+    mm = _mass_model()
+    p, R = mm.fk(state.base_position, state.base_quaternion, state.joint_positions)
+    c = p + np.einsum("bij,bj->bi", R, mm.com)
+    return (mm.mass[:, None] * c).sum(0) / mm.total_mass
+
+
+def double_support_torques(joint_positions: FloatArray) -> FloatArray:
+    """(29,) joint torques, N m, that hold ``joint_positions`` still on flat ground, both feet loaded.
+
+    Each foot carries half the weight with its centre of pressure below the centre of mass
+    along the heading and at the ankle sideways. Static: no velocities, pelvis level.
+    """
+    mm = _mass_model()
+    base_p, base_q = np.zeros(3), np.array([1.0, 0, 0, 0])
+    p, R = mm.fk(base_p, base_q, joint_positions)
+    c = p + np.einsum("bij,bj->bi", R, mm.com)
+    com = (mm.mass[:, None] * c).sum(0) / mm.total_mass
+    pj, Rj = mm.joint_fk(base_p, base_q, joint_positions)
+    axes_w = np.einsum("jik,jk->ji", Rj, mm.axes)
+    foot_fk = ForwardKinematics((g1.LEFT_FOOT_BODY, g1.RIGHT_FOOT_BODY))
+    pf, _ = foot_fk(base_p, base_q, joint_positions)
+    sole_z = pf[:, 2].min() + g1.SOLE_Z
+    weight = mm.total_mass * 9.81
+    tau = np.zeros(g1.NUM_JOINTS)
+    for j in range(g1.NUM_JOINTS):
+        r = c[mm.distal[j]] - pj[j]
+        moment = np.cross(r, mm.mass[mm.distal[j], None] * GRAVITY).sum(0)
+        for side, foot in ((0, "left"), (1, "right")):
+            if g1.JOINT_NAMES[j].startswith(foot + "_") and not any(k in g1.JOINT_NAMES[j] for k in ("shoulder", "elbow", "wrist")):
+                cop = np.array([com[0], pf[side, 1], sole_z])
+                moment = moment + np.cross(cop - pj[j], np.array([0.0, 0.0, weight / 2]))
+        tau[j] = -float(axes_w[j] @ moment)
+    return tau
+
+
+@dataclass(frozen=True)
+class BalanceGains:
+    """Balance gains: ankle torque per m of pelvis offset and per m/s of pelvis velocity (per ankle),
+    and waist torque per rad and rad/s of torso tilt."""
+
+    kp_pitch: float = 400.0
+    kd_pitch: float = 60.0
+    kp_roll: float = 400.0
+    kd_roll: float = 60.0
+    kp_torso: float = 60.0
+    """Waist pitch and roll torque per rad of torso tilt, N m/rad."""
+    kd_torso: float = 4.0
+    """Waist pitch and roll torque per rad/s of torso tilt rate, N m s/rad."""
+
+
+class StandingController:
+    """PD targets that keep the G1 standing at ``joint_positions``.
+
+    Args:
+        joint_positions: (29,) the pose to hold, canonical order, rad.
+        base_position: (3,) the pelvis position at the start (the balance reference), m.
+        yaw: the robot's heading, rad.
+        gains: the ankle balance gains.
+    """
+
+    def __init__(self, joint_positions: FloatArray, base_position: FloatArray, yaw: float, gains: BalanceGains | None = None) -> None:
+        self.q0 = np.asarray(joint_positions, dtype=np.float64).copy()
+        self.p_ref = np.asarray(base_position, dtype=np.float64).copy()
+        self.R_yaw = yaw_rotation(yaw)
+        self.gains = gains or BalanceGains()
+        self.feedforward = double_support_torques(self.q0)
+        self._ankle_pitch = [g1.JOINT_INDEX[f"{s}_ankle_pitch_joint"] for s in ("left", "right")]
+        self._ankle_roll = [g1.JOINT_INDEX[f"{s}_ankle_roll_joint"] for s in ("left", "right")]
+        self._waist_pitch = g1.JOINT_INDEX["waist_pitch_joint"]
+        self._waist_roll = g1.JOINT_INDEX["waist_roll_joint"]
+
+    def targets(self, state: RobotState) -> FloatArray:
+        """(29,) PD position targets for the robot in ``state``, rad."""
+        tau = self.feedforward.copy()
+        e = self.R_yaw.T @ (state.base_position - self.p_ref)  # offset in the heading frame
+        v = self.R_yaw.T @ state.base_linear_velocity
+        g = self.gains
+        tau[self._ankle_pitch] += g.kp_pitch * e[0] + g.kd_pitch * v[0]
+        tau[self._ankle_roll] -= g.kp_roll * e[1] + g.kd_roll * v[1]
+        # Keep the torso upright with the waist (its own PD is about as stiff as gravity's tipping).
+        R = self.R_yaw.T @ quat_to_rotation(state.base_quaternion)
+        tilt = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0]])  # pelvis roll, pitch (small angles)
+        w = self.R_yaw.T @ state.base_angular_velocity
+        dq, dv = state.joint_positions - self.q0, state.joint_velocities
+        tau[self._waist_pitch] -= g.kp_torso * (tilt[1] + dq[self._waist_pitch]) + g.kd_torso * (w[1] + dv[self._waist_pitch])
+        tau[self._waist_roll] -= g.kp_torso * (tilt[0] + dq[self._waist_roll]) + g.kd_torso * (w[0] + dv[self._waist_roll])
+        return self.q0 + tau / g1.KP
+
+
+def heading(state: RobotState) -> float:
+    """The pelvis yaw, rad."""
+    return float(yaw_of_rotation(quat_to_rotation(state.base_quaternion)))

@@ -1,0 +1,1 @@
+"""Drake `LeafSystem` wrappers around the cores, one per file, and the diagram builders."""
