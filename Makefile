@@ -26,6 +26,7 @@ test-slow: $(STAMP)
 
 lint: $(STAMP)
 	$(PY) -m ruff check oc_drake train tests benchmarks
+	$(PY) -m ruff format --check --quiet oc_drake train tests benchmarks
 	$(PY) -m mypy oc_drake train
 
 clean:

@@ -95,17 +95,13 @@ def simulate_standing(
     if visualizer is not None:
         visualizer.StopRecording()
         visualizer.PublishRecording()
-    return StandingTrace(
-        np.array(times), np.array(pelvis), {n: np.array(v) for n, v in objects.items()}, wall
-    )
+    return StandingTrace(np.array(times), np.array(pelvis), {n: np.array(v) for n, v in objects.items()}, wall)
 
 
 def standing_summary(spec: SceneSpec, trace: StandingTrace) -> dict[str, Any]:
     """The demo's summary: did the robot stay up, did the objects stay put, how fast it ran."""
     z = trace.pelvis_position[:, 2]
-    drift = {
-        name: float(np.max(np.linalg.norm(p - p[0], axis=1))) for name, p in trace.object_positions.items()
-    }
+    drift = {name: float(np.max(np.linalg.norm(p - p[0], axis=1))) for name, p in trace.object_positions.items()}
     sim_time = float(trace.time[-1] - trace.time[0])
     max_dz = float(np.max(np.abs(z - z[0])))
     return {
@@ -127,6 +123,8 @@ def standing_summary(spec: SceneSpec, trace: StandingTrace) -> dict[str, Any]:
 def run_demo(spec: SceneSpec, out_dir: Path, *, duration_s: float = 2.0, progress: bool = True) -> dict[str, Any]:
     """Run the standing demo and write ``replay.html``, ``summary.json`` and ``scene.yaml`` into ``out_dir``."""
     meshcat = Meshcat()
+    robot_xy = np.array(spec.robot.position)
+    meshcat.SetCameraPose(np.array([*(robot_xy + [2.2, -2.6]), 1.6]), np.array([*(robot_xy + [0.5, 0.0]), 0.5]))
     trace = simulate_standing(spec, duration_s=duration_s, meshcat=meshcat, progress=progress)
     summary = standing_summary(spec, trace)
     out_dir = Path(out_dir)

@@ -101,7 +101,9 @@ def double_support_torques(joint_positions: FloatArray) -> FloatArray:
         r = c[mm.distal[j]] - pj[j]
         moment = np.cross(r, mm.mass[mm.distal[j], None] * GRAVITY).sum(0)
         for side, foot in ((0, "left"), (1, "right")):
-            if g1.JOINT_NAMES[j].startswith(foot + "_") and not any(k in g1.JOINT_NAMES[j] for k in ("shoulder", "elbow", "wrist")):
+            if g1.JOINT_NAMES[j].startswith(foot + "_") and not any(
+                k in g1.JOINT_NAMES[j] for k in ("shoulder", "elbow", "wrist")
+            ):
                 cop = np.array([com[0], pf[side, 1], sole_z])
                 moment = moment + np.cross(cop - pj[j], np.array([0.0, 0.0, weight / 2]))
         tau[j] = -float(axes_w[j] @ moment)
@@ -110,8 +112,11 @@ def double_support_torques(joint_positions: FloatArray) -> FloatArray:
 
 @dataclass(frozen=True)
 class BalanceGains:
-    """Balance gains: ankle torque per m of pelvis offset and per m/s of pelvis velocity (per ankle),
-    and waist torque per rad and rad/s of torso tilt."""
+    """Balance gains of `StandingController`.
+
+    Ankle torque per m of pelvis offset and per m/s of pelvis velocity (per ankle), and waist
+    torque per rad and rad/s of torso tilt.
+    """
 
     kp_pitch: float = 400.0
     kd_pitch: float = 60.0
@@ -133,7 +138,9 @@ class StandingController:
         gains: the ankle balance gains.
     """
 
-    def __init__(self, joint_positions: FloatArray, base_position: FloatArray, yaw: float, gains: BalanceGains | None = None) -> None:
+    def __init__(
+        self, joint_positions: FloatArray, base_position: FloatArray, yaw: float, gains: BalanceGains | None = None
+    ) -> None:
         self.q0 = np.asarray(joint_positions, dtype=np.float64).copy()
         self.p_ref = np.asarray(base_position, dtype=np.float64).copy()
         self.R_yaw = yaw_rotation(yaw)

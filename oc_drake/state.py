@@ -59,7 +59,9 @@ class RobotState:
         q = g1.NOMINAL_POSES[g1.DEFAULT_POSE] if joint_positions is None else joint_positions
         return RobotState(
             base_position=np.asarray(base_position if base_position is not None else [0.0, 0.0, 0.76], dtype=np.float64),
-            base_quaternion=np.asarray(base_quaternion if base_quaternion is not None else [1.0, 0.0, 0.0, 0.0], dtype=np.float64),
+            base_quaternion=np.asarray(
+                base_quaternion if base_quaternion is not None else [1.0, 0.0, 0.0, 0.0], dtype=np.float64
+            ),
             base_linear_velocity=np.zeros(3),
             base_angular_velocity=np.zeros(3),
             joint_positions=np.asarray(q, dtype=np.float64).copy(),

@@ -194,9 +194,7 @@ def build_drake_scene(
         show_collision: also draw the robot's collision primitives.
     """
     builder = builder or DiagramBuilder()
-    config = MultibodyPlantConfig(
-        time_step=time_step, contact_model="point", discrete_contact_approximation="lagged"
-    )
+    config = MultibodyPlantConfig(time_step=time_step, contact_model="point", discrete_contact_approximation="lagged")
     plant, scene_graph = AddMultibodyPlant(config, builder)
     robot, actuators, robot_geometries = _add_robot(
         plant, visual=visual, foot_friction=spec.floor.friction, show_collision=show_collision
@@ -204,11 +202,18 @@ def build_drake_scene(
     # The floor is a large, thick box whose top is z = 0 (a HalfSpace would do, but Drake warns
     # at every context creation that half spaces take no part in deformable contact).
     plant.RegisterCollisionGeometry(
-        plant.world_body(), RigidTransform([0.0, 0.0, -FLOOR_THICKNESS / 2]), Box(FLOOR_SIZE, FLOOR_SIZE, FLOOR_THICKNESS),
-        "floor", _proximity(spec.floor.friction),
+        plant.world_body(),
+        RigidTransform([0.0, 0.0, -FLOOR_THICKNESS / 2]),
+        Box(FLOOR_SIZE, FLOOR_SIZE, FLOOR_THICKNESS),
+        "floor",
+        _proximity(spec.floor.friction),
     )
     plant.RegisterVisualGeometry(
-        plant.world_body(), RigidTransform([0, 0, -0.01]), Box(FLOOR_SIZE, FLOOR_SIZE, 0.02), "floor_visual", np.array([0.85, 0.85, 0.8, 1.0])
+        plant.world_body(),
+        RigidTransform([0, 0, -0.01]),
+        Box(FLOOR_SIZE, FLOOR_SIZE, 0.02),
+        "floor_visual",
+        np.array([0.85, 0.85, 0.8, 1.0]),
     )
     objects: dict[str, Body] = {}
     for obj in spec.objects:
@@ -220,9 +225,7 @@ def build_drake_scene(
         else:
             _register_object(plant, plant.world_body(), obj, _pose_transform(obj.pose))
     plant.Finalize()
-    scene_graph.collision_filter_manager().Apply(
-        CollisionFilterDeclaration().ExcludeWithin(GeometrySet(robot_geometries))
-    )
+    scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeWithin(GeometrySet(robot_geometries)))
     for obj in spec.objects:
         if obj.movable:
             plant.SetDefaultFloatingBaseBodyPose(objects[obj.name], _pose_transform(obj.pose))
@@ -260,7 +263,3 @@ def set_scene_initial_state(scene: DrakeScene, plant_context: Context) -> None:
 
 def _zero_velocity() -> SpatialVelocity:
     return SpatialVelocity(np.zeros(3), np.zeros(3))
-
-
-
-

@@ -1,5 +1,7 @@
-"""The 29-DoF Unitree G1: where its model lives, its canonical joint order, actuators,
-nominal poses and the collision primitives both simulators use.
+"""The 29-DoF Unitree G1: model files, joint order, actuators, poses and collision primitives.
+
+Where its model lives, its canonical joint order, actuators, nominal poses and the collision
+primitives both simulators use.
 
 The URDF and meshes come from the PyPI package ``example-robot-data`` (installed, never
 downloaded at run time). Figures for actuators and poses are those published with the

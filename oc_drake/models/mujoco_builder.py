@@ -158,7 +158,17 @@ def build_mujoco_model(spec_scene: SceneSpec, *, time_step: float = PHYSICS_TIME
         else:
             parent, offset, R = spec.worldbody, np.array(obj.pose.position), obj.pose.rotation
         for i, prim in enumerate(object_primitives(obj.kind, obj.size)):
-            geom = _add_geom(parent, prim.kind, prim.size, offset + R @ np.array(prim.position), None, f"{obj.name}_{i}", obj.mu, robot=False, rgba=rgba)
+            geom = _add_geom(
+                parent,
+                prim.kind,
+                prim.size,
+                offset + R @ np.array(prim.position),
+                None,
+                f"{obj.name}_{i}",
+                obj.mu,
+                robot=False,
+                rgba=rgba,
+            )
             geom.quat = rotation_to_quat(R)
     model = spec.compile()
     return MujocoScene(spec, model, spec_scene, np.arange(g1.NUM_JOINTS))
@@ -179,9 +189,7 @@ def set_mujoco_initial_state(scene: MujocoScene, data: mujoco.MjData) -> None:
     mujoco.mj_resetData(scene.model, data)
     pose = scene.scene.robot.base_pose()
     q0 = scene.scene.robot.joint_vector()
-    MujocoRobotAdapter(scene.model).set_state(
-        data, RobotState.standing(q0, np.array(pose.position), np.array(pose.quaternion))
-    )
+    MujocoRobotAdapter(scene.model).set_state(data, RobotState.standing(q0, np.array(pose.position), np.array(pose.quaternion)))
     for obj in scene.scene.movable_objects:
         jid = mujoco.mj_name2id(scene.model, mujoco.mjtObj.mjOBJ_JOINT, obj.name)
         adr = scene.model.jnt_qposadr[jid]

@@ -217,7 +217,9 @@ def _pose(value: Any, where: str) -> Pose:
     quaternion = _vector(d.get("quaternion", [1.0, 0.0, 0.0, 0.0]), f"{where}.quaternion", 4)
     norm = math.sqrt(sum(v * v for v in quaternion))
     if abs(norm - 1.0) > 1e-3:
-        raise InvalidSceneError(f"{where}.quaternion", f"must be a unit quaternion (w, x, y, z), got {list(quaternion)} with norm {norm:.6g}")
+        raise InvalidSceneError(
+            f"{where}.quaternion", f"must be a unit quaternion (w, x, y, z), got {list(quaternion)} with norm {norm:.6g}"
+        )
     return Pose(position, tuple(v / norm for v in quaternion))  # type: ignore[arg-type]
 
 
@@ -236,7 +238,9 @@ def _robot(value: Any, where: str) -> RobotSpec:
         v = _number(q, f"{where}.joint_positions.{name}")
         i = g1.JOINT_INDEX[full]
         if not lower[i] <= v <= upper[i]:
-            raise InvalidSceneError(f"{where}.joint_positions.{name}", f"{v} is outside the joint limits [{lower[i]}, {upper[i]}]")
+            raise InvalidSceneError(
+                f"{where}.joint_positions.{name}", f"{v} is outside the joint limits [{lower[i]}, {upper[i]}]"
+            )
         checked[full] = v
     height = d.get("base_height")
     return RobotSpec(
@@ -305,7 +309,11 @@ def validate_scene(spec: SceneSpec) -> SceneSpec:
             raise InvalidSceneError(f"objects[{i}].name", f"duplicate object name {obj.name!r}")
         seen.add(obj.name)
         corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * obj.half_extents
-        lowest = float(np.min(corners @ obj.pose.rotation.T[:, 2]) + obj.pose.position[2]) if obj.kind != "ball" else obj.pose.position[2] - obj.size[0]
+        lowest = (
+            float(np.min(corners @ obj.pose.rotation.T[:, 2]) + obj.pose.position[2])
+            if obj.kind != "ball"
+            else obj.pose.position[2] - obj.size[0]
+        )
         if lowest < -1e-3:
             raise InvalidSceneError(f"objects[{i}].pose.position", f"the object reaches {lowest:.3f} m, below the floor")
     return spec

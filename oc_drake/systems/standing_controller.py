@@ -40,9 +40,7 @@ class StandingControllerSystem(LeafSystem):
         super().__init__()
         self._adapter = DrakeRobotAdapter(plant, robot)
         self._nq = plant.num_positions()
-        self._core = StandingController(
-            initial_state.joint_positions, initial_state.base_position, heading(initial_state), gains
-        )
+        self._core = StandingController(initial_state.joint_positions, initial_state.base_position, heading(initial_state), gains)
         initial = np.concatenate([self._core.targets(initial_state), np.zeros(g1.NUM_JOINTS)])
         self.plant_state_input = self.DeclareVectorInputPort("plant_state", plant.num_multibody_states())
         self._targets = self.DeclareDiscreteState(BasicVector(initial))

@@ -1,0 +1,97 @@
+"""The `oc-drake` command line: help, version, the demo, and errors as one line with exit code 2."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from oc_drake.models.scene import SCENES_DIR
+
+CLI = [sys.executable, "-m", "oc_drake.cli"]
+
+
+def _run(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+
+
+def test_version():
+    from oc_drake import __version__
+
+    r = _run("--version")
+    assert r.returncode == 0 and r.stdout.strip() == f"oc-drake {__version__}"
+
+
+def test_demo_help():
+    r = _run("demo", "--help")
+    assert r.returncode == 0
+    assert "--scene" in r.stdout and "replay.html" in r.stdout
+
+
+def test_demo_default_writes_replay_and_summary(tmp_path):
+    r = _run("demo", "--no-progress", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    (run_dir,) = list((tmp_path / "runs").iterdir())
+    assert run_dir.name.endswith("-demo")
+    html = (run_dir / "replay.html").read_text()
+    assert html.startswith("<!DOCTYPE html>") or "<html" in html[:200]
+    assert "g1" in html  # the robot's geometry is in the recording
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["success"] is True
+    assert summary["sim_time_s"] == pytest.approx(2.0)
+    assert summary["pelvis_height_max_deviation_m"] < 0.03
+    assert summary["object_max_drift_m"]["box"] < 1e-3
+
+
+@pytest.mark.parametrize("scene", sorted(p.name for p in SCENES_DIR.glob("*.yaml")))
+def test_demo_runs_every_shipped_scene(scene, tmp_path):
+    r = _run("demo", "--scene", str(SCENES_DIR / scene), "--duration", "0.2", "--out", str(tmp_path / "out"), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "out" / "replay.html").stat().st_size > 10_000
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["scene"] == scene.removesuffix(".yaml")
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        (
+            "objects:\n  - {name: b, kind: crate, size: [1, 1, 1], pose: {position: [1, 0, 0.5]}}\n",
+            "error: objects[0].kind: unknown object kind 'crate'",
+        ),
+        (
+            "objects:\n  - {name: b, kind: box, size: [1, 1, 1], mass: -2, pose: {position: [1, 0, 0.5]}}\n",
+            "error: objects[0].mass: must be positive, got -2",
+        ),
+        (
+            "robot: {joint_positions: {elbow_left: 0.1}}\n",
+            "error: robot.joint_positions.elbow_left: unknown joint name 'elbow_left'",
+        ),
+        (
+            "objects:\n  - {name: b, kind: box, size: [1, 1, 1], pose: {position: [1, 0, 0.5], quaternion: [.nan, 0, 0, 1]}}\n",
+            "error: objects[0].pose.quaternion[0]: must be finite, got nan",
+        ),
+    ],
+)
+def test_demo_bad_scene_is_one_line_exit_2(tmp_path, text, expected):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    r = _run("demo", "--scene", str(path), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2
+    assert r.stderr.startswith(expected) and r.stderr.count("\n") == 1, r.stderr
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_demo_missing_scene_file(tmp_path):
+    r = _run("demo", "--scene", str(tmp_path / "absent.yaml"))
+    assert r.returncode == 2 and r.stderr.startswith("error: scene: cannot read") and "Traceback" not in r.stderr
+
+
+def test_bad_flags_exit_2():
+    r = _run("demo", "--duration", "-1")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and r.stderr.startswith("error:")
+    r = _run("fly")
+    assert r.returncode == 2 and r.stderr.startswith("error:")
