@@ -31,21 +31,38 @@ def rpy_to_rotation(rpy: ArrayLike) -> FloatArray:
     return R
 
 
+def _quat_product_map() -> FloatArray:
+    """(16, 9) M with ``vec(R) = vec(q q^T) @ M`` for unit q (each entry of R is quadratic in q)."""
+    M = np.zeros((4, 4, 3, 3))
+    w, x, y, z = range(4)
+
+    def put(i: int, j: int, entry: tuple[int, int], coef: float) -> None:
+        M[i, j][entry] += coef
+
+    for a, c in ((w, 1), (x, 1), (y, -1), (z, -1)):
+        put(a, a, (0, 0), c)
+    for a, c in ((w, 1), (x, -1), (y, 1), (z, -1)):
+        put(a, a, (1, 1), c)
+    for a, c in ((w, 1), (x, -1), (y, -1), (z, 1)):
+        put(a, a, (2, 2), c)
+    for (i, j), entry, c in (
+        ((x, y), (0, 1), 2), ((w, z), (0, 1), -2), ((x, z), (0, 2), 2), ((w, y), (0, 2), 2),
+        ((x, y), (1, 0), 2), ((w, z), (1, 0), 2), ((y, z), (1, 2), 2), ((w, x), (1, 2), -2),
+        ((x, z), (2, 0), 2), ((w, y), (2, 0), -2), ((y, z), (2, 1), 2), ((w, x), (2, 1), 2),
+    ):  # fmt: skip
+        put(i, j, entry, c / 2)
+        put(j, i, entry, c / 2)
+    return M.reshape(16, 9)
+
+
+_QUAT_MAP = _quat_product_map()
+
+
 def quat_to_rotation(q: ArrayLike) -> FloatArray:
     """(..., 4) unit quaternions (w, x, y, z) to (..., 3, 3) rotation matrices."""
     q = np.asarray(q, dtype=np.float64)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    R = np.empty(q.shape[:-1] + (3, 3))
-    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    R[..., 0, 1] = 2 * (x * y - w * z)
-    R[..., 0, 2] = 2 * (x * z + w * y)
-    R[..., 1, 0] = 2 * (x * y + w * z)
-    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    R[..., 1, 2] = 2 * (y * z - w * x)
-    R[..., 2, 0] = 2 * (x * z - w * y)
-    R[..., 2, 1] = 2 * (y * z + w * x)
-    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
+    outer = q[..., :, None] * q[..., None, :]
+    return (outer.reshape(q.shape[:-1] + (16,)) @ _QUAT_MAP).reshape(q.shape[:-1] + (3, 3))
 
 
 def rotation_to_quat(R: ArrayLike) -> FloatArray:

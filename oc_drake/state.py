@@ -88,3 +88,33 @@ class ObjectState:
     quaternion: FloatArray
     linear_velocity: FloatArray
     angular_velocity: FloatArray
+
+
+@dataclass(frozen=True)
+class BodyPoses:
+    """World poses of `g1.TRACKED_BODIES` (torso, left hand, right hand, left foot, right foot).
+
+    Attributes:
+        positions: (..., 5, 3) m.
+        rotations: (..., 5, 3, 3).
+    """
+
+    positions: FloatArray
+    rotations: FloatArray
+
+    @property
+    def torso(self) -> tuple[FloatArray, FloatArray]:
+        """The torso pose (p (..., 3), R (..., 3, 3))."""
+        return self.positions[..., 0, :], self.rotations[..., 0, :, :]
+
+
+@dataclass(frozen=True)
+class RobotSnapshot:
+    """What the 50 Hz systems read about the robot: its state and its tracked bodies' poses.
+
+    The simulator computes the body poses anyway (Drake's body-pose port, MuJoCo's ``xpos``),
+    so nothing in the 50 Hz path runs forward kinematics.
+    """
+
+    state: RobotState
+    bodies: BodyPoses
