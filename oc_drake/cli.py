@@ -25,6 +25,16 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    return value
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, but its errors are one line in the project's form (exit code 2)."""
 
@@ -52,6 +62,15 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--duration", type=_positive_float, default=2.0, help="simulated seconds (default 2)")
     demo.add_argument("--out", type=Path, help="output folder (default runs/<timestamp>-demo)")
     demo.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    bench = sub.add_parser(
+        "bench",
+        help="run a benchmark (figures with a same-run baseline and their ratio)",
+        description="Run a benchmark from benchmarks/ and print its figures; --json prints one JSON object.",
+    )
+    bench.add_argument("name", choices=["sampler"], help="sampler: contact flow + observation per tick, one env and batched")
+    bench.add_argument("--json", action="store_true", help="print one JSON object")
+    bench.add_argument("--repeat", type=_positive_int, default=15, help="timing rounds (default 15)")
     return parser
 
 
@@ -73,12 +92,29 @@ def _demo(args: argparse.Namespace) -> int:
     return 0 if summary["success"] else 1
 
 
+def _bench(args: argparse.Namespace) -> int:
+    import json
+
+    from benchmarks import sampler
+
+    result = sampler.run(repeat=args.repeat)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        width = max(len(k) for k in result)
+        for key, value in result.items():
+            print(f"{key:<{width}}  {value}")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``oc-drake``; returns the exit code."""
     args = build_parser().parse_args(argv)
     try:
         if args.command == "demo":
             return _demo(args)
+        if args.command == "bench":
+            return _bench(args)
     except OcDrakeError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -107,10 +107,8 @@ class ContactFlow:
         )
 
 
-_POSITION_SELECT = np.tile(np.arange(3 * NUM_BODIES) % 3 == 0, NUM_OFFSETS).astype(np.float64)[:, None]
-"""(11 * 15, 1): ones on the position vectors of a frame's 15 (position, column 0, column 1 per body)."""
-_CHUNK = 128
-"""Envs per pass of the batched sampler (stays in cache; measured faster than one 1024-env pass)."""
+_POSITION_SELECT = np.repeat(np.arange(3 * NUM_BODIES) % 3 == 0, 3).astype(np.float64)
+"""(45,) ones on the position entries of a frame's 45 body values (position, column 0, column 1 per body)."""
 
 
 @dataclass(frozen=True)
@@ -145,12 +143,20 @@ class FlowTargets:
 
 
 def yaw_rotation_transpose(R_WT: ArrayLike) -> FloatArray:
-    """(..., 3, 3) ``R_z(yaw)`` of torso rotations (..., 3, 3): right-multiplying row vectors by it applies ``R_z(yaw)^T``."""
+    """(..., 3, 3) ``R_z(yaw)`` of torso rotations (..., 3, 3): right-multiplying row vectors by it applies ``R_z(yaw)^T``.
+
+    The yaw is the heading of the torso's x axis on the floor: ``cos, sin = (R00, R10) / |(R00, R10)|``.
+    """
     R = np.asarray(R_WT, dtype=np.float64)
-    yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
-    c, s = np.cos(yaw), np.sin(yaw)
+    x, y = R[..., 0, 0], R[..., 1, 0]
+    h = np.hypot(x, y)
+    c, s = x / h, y / h
     Rz = np.zeros(R.shape)
-    Rz[..., 0, 0], Rz[..., 0, 1], Rz[..., 1, 0], Rz[..., 1, 1], Rz[..., 2, 2] = c, -s, s, c, 1.0
+    Rz[..., 0, 0] = c
+    Rz[..., 0, 1] = -s
+    Rz[..., 1, 0] = s
+    Rz[..., 1, 1] = c
+    Rz[..., 2, 2] = 1.0
     return Rz
 
 
@@ -164,6 +170,8 @@ def sample_flow_vector(targets: FlowTargets, tick: ArrayLike, p_WT: ArrayLike, R
         p_WT: (B..., 3) current torso position, m.
         R_WT: (B..., 3, 3) current torso rotation.
     """
+    if targets.frames.ndim == 2 and np.ndim(tick) == 0:
+        return _sample_one(targets, int(np.asarray(tick)), np.asarray(p_WT, dtype=np.float64), yaw_rotation_transpose(R_WT))
     tick = np.asarray(tick, dtype=np.int64)
     batch = tick.shape
     M = int(np.prod(batch, dtype=np.int64))
@@ -174,19 +182,28 @@ def sample_flow_vector(targets: FlowTargets, tick: ArrayLike, p_WT: ArrayLike, R
     ticks = tick.reshape(M)
     origin = np.asarray(p_WT, dtype=np.float64).reshape(M, 1, 3)
     Rz = yaw_rotation_transpose(np.asarray(R_WT, dtype=np.float64).reshape(M, 3, 3))
+    idx = np.minimum(np.maximum(ticks[:, None] + _OFFSETS, 0), length[:, None] - 1)  # (M, 11)
+    if batched:
+        idx = idx + (np.arange(M) * T)[:, None]
+    frames = frames_flat[idx]  # (M, 11, 49)
+    vectors = frames[:, :, : NUM_BODIES * 9].reshape(M, NUM_OFFSETS * NUM_BODIES * 3, 3)
+    # Rotate, then translate the positions only: (p - o) Rz = p Rz - o Rz; the rotation columns are directions.
+    shift = np.tile((origin @ Rz).reshape(M, 3), 3 * NUM_BODIES) * _POSITION_SELECT  # (M, 45)
     out = np.empty((M, NUM_OFFSETS, FRAME_SIZE))
-    for lo in range(0, M, _CHUNK):
-        hi = min(M, lo + _CHUNK)
-        idx = np.minimum(np.maximum(ticks[lo:hi, None] + _OFFSETS, 0), length[lo:hi, None] - 1)  # (m, 11)
-        if batched:
-            idx = idx + (np.arange(lo, hi) * T)[:, None]
-        frames = frames_flat[idx]  # (m, 11, 49)
-        m = hi - lo
-        vectors = frames[:, :, : NUM_BODIES * 9].reshape(m, NUM_OFFSETS * NUM_BODIES * 3, 3)
-        vectors = vectors - origin[lo:hi] * _POSITION_SELECT  # translate positions, not rotation columns
-        out[lo:hi, :, : NUM_BODIES * 9] = (vectors @ Rz[lo:hi]).reshape(m, NUM_OFFSETS, NUM_BODIES * 9)
-        out[lo:hi, :, NUM_BODIES * 9 :] = frames[:, :, NUM_BODIES * 9 :]
+    out[:, :, : NUM_BODIES * 9] = (vectors @ Rz).reshape(M, NUM_OFFSETS, NUM_BODIES * 9) - shift[:, None, :]
+    out[:, :, NUM_BODIES * 9 :] = frames[:, :, NUM_BODIES * 9 :]
     return out.reshape(batch + (FLOW_SIZE,))
+
+
+def _sample_one(targets: FlowTargets, tick: int, origin: FloatArray, Rz: FloatArray) -> FloatArray:
+    """`sample_flow_vector` for one reference and one env (the Drake diagram's case), with fewer numpy calls."""
+    last = int(targets.length) - 1
+    frames = targets.frames[np.minimum(np.maximum(tick + _OFFSETS, 0), last)]  # (11, 49)
+    out = np.empty((NUM_OFFSETS, FRAME_SIZE))
+    shift = np.tile(origin @ Rz, 3 * NUM_BODIES) * _POSITION_SELECT
+    out[:, : NUM_BODIES * 9] = (frames[:, : NUM_BODIES * 9].reshape(-1, 3) @ Rz).reshape(NUM_OFFSETS, NUM_BODIES * 9) - shift
+    out[:, NUM_BODIES * 9 :] = frames[:, NUM_BODIES * 9 :]
+    return out.reshape(FLOW_SIZE)
 
 
 def sample_flow_targets(targets: FlowTargets, tick: ArrayLike, p_WT: ArrayLike, R_WT: ArrayLike) -> ContactFlow:

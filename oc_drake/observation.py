@@ -57,7 +57,7 @@ CRITIC_BLOCKS: tuple[tuple[str, int], ...] = (
 """The critic's privileged extras, after the policy observation."""
 
 _CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
-_GRAVITY_W = np.array([0.0, 0.0, -1.0])
+_NOMINAL = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
 
 
 @dataclass(frozen=True)
@@ -125,7 +125,9 @@ class ObservationSpec:
         for b in self.blocks:
             if b.name == name:
                 return b
-        raise KeyError(f"no observation block {name!r} (names look like 'contact_flow[0].torso_position', 'history[0].gravity', 'critic.base_linear_velocity')")
+        raise KeyError(
+            f"no observation block {name!r} (names look like 'contact_flow[0].torso_position', 'history[0].gravity', 'critic.base_linear_velocity')"
+        )
 
 
 def body_poses_from_state(state: RobotState) -> BodyPoses:
@@ -166,27 +168,31 @@ def frame_observation(state: RobotState, bodies: BodyPoses, obj: ObjectPose, las
     Rz = yaw_rotation_transpose(R_WT)  # row vectors @ Rz = R_z(yaw)^T applied
     batch = state.joint_positions.shape[:-1]
     R_WB = quat_to_rotation(state.base_quaternion)
-    ee = (bodies.positions[..., 1:5, :] - p_WT[..., None, :]) @ Rz  # (..., 4, 3)
-    w_B = np.einsum("...ji,...j->...i", R_WB, state.base_angular_velocity)
-    g_B = np.einsum("...ji,j->...i", R_WB, _GRAVITY_W)
     R_WO = quat_to_rotation(obj.quaternion)
-    present = np.asarray(obj.present, dtype=np.float64)[..., None]
-    p_obj = ((obj.position - p_WT)[..., None, :] @ Rz)[..., 0, :]
-    R_YO = np.swapaxes(Rz, -1, -2) @ R_WO
+    # Points in the torso-yaw frame: 4 end effectors, the object centre, its 8 corners.
     corners_W = obj.position[..., None, :] + (_CORNERS * obj.half_extents[..., None, :]) @ np.swapaxes(R_WO, -1, -2)
-    corners = (corners_W - p_WT[..., None, :]) @ Rz
-    parts = [
-        ee.reshape(batch + (12,)),
-        w_B,
-        g_B,
-        state.joint_positions - g1.NOMINAL_POSES[g1.DEFAULT_POSE],
-        state.joint_velocities,
-        np.asarray(last_action, dtype=np.float64),
-        p_obj * present,
-        np.concatenate([R_YO[..., :, 0], R_YO[..., :, 1]], axis=-1) * present,
-        corners.reshape(batch + (24,)) * present,
-    ]
-    return np.concatenate(parts, axis=-1)
+    points_W = np.concatenate([bodies.positions[..., 1:5, :], obj.position[..., None, :], corners_W], axis=-2)
+    points = (points_W - p_WT[..., None, :]) @ Rz  # (..., 13, 3)
+    # Base-frame vectors: R^T w (a row vector times R), and R^T (0, 0, -1) = minus R's last row.
+    w_B = (state.base_angular_velocity[..., None, :] @ R_WB)[..., 0, :]
+    g_B = -R_WB[..., 2, :]
+    R_YO = np.swapaxes(Rz, -1, -2) @ R_WO
+    present = np.asarray(obj.present, dtype=np.float64)[..., None]
+    object_part = np.concatenate(
+        [points[..., 4, :], R_YO[..., :, 0], R_YO[..., :, 1], points[..., 5:, :].reshape(batch + (24,))], axis=-1
+    )
+    return np.concatenate(
+        [
+            points[..., :4, :].reshape(batch + (12,)),
+            w_B,
+            g_B,
+            state.joint_positions - _NOMINAL,
+            state.joint_velocities,
+            np.asarray(last_action, dtype=np.float64),
+            object_part * present,
+        ],
+        axis=-1,
+    )
 
 
 def initial_history(frame: FloatArray, history: int = HISTORY) -> FloatArray:

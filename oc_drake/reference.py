@@ -269,7 +269,7 @@ class Reference:
     @property
     def time(self) -> FloatArray:
         """(T,) s from the segment start."""
-        return np.arange(self.num_frames) * self.dt
+        return np.arange(self.num_frames, dtype=np.float64) * self.dt
 
     @property
     def duration_s(self) -> float:
@@ -427,7 +427,14 @@ def build_reference(
     if start.object_poses.shape != (m, 7):
         raise ReferenceError(f"start.object_poses: expected shape ({m}, 7), got {start.object_poses.shape}")
     names: list[str] = []
-    pp, pq, jq, cc, op, ph_idx = [start.pelvis_position[None]], [start.pelvis_quaternion[None]], [start.joint_positions[None]], [], [], []
+    pp, pq, jq, cc, op, ph_idx = (
+        [start.pelvis_position[None]],
+        [start.pelvis_quaternion[None]],
+        [start.joint_positions[None]],
+        [],
+        [],
+        [],
+    )
     cc.append(np.array([start_contacts], dtype=bool))
     op.append(start.object_poses[None])
     ph_idx.append(np.array([_index(names, phases[0].name)]))
@@ -440,7 +447,10 @@ def build_reference(
         jq.append(current.joint_positions + a[:, None] * (ph.end.joint_positions - current.joint_positions))
         cc.append(np.tile(np.array(ph.contacts, dtype=bool), (timing.ticks, 1)))
         if m:
-            pos = current.object_poses[None, :, :3] + a[:, None, None] * (ph.end.object_poses[:, :3] - current.object_poses[:, :3])[None]
+            pos = (
+                current.object_poses[None, :, :3]
+                + a[:, None, None] * (ph.end.object_poses[:, :3] - current.object_poses[:, :3])[None]
+            )
             quats = np.stack([slerp(current.object_poses[i, 3:], ph.end.object_poses[i, 3:], a) for i in range(m)], axis=1)
             op.append(np.concatenate([pos, quats], axis=2))
         else:
@@ -465,7 +475,9 @@ def build_reference(
     )
 
 
-def hold_reference(keyframe: Keyframe, ticks: int, *, contacts=(False, False, True, True), object_names: Sequence[str] = ()) -> Reference:
+def hold_reference(
+    keyframe: Keyframe, ticks: int, *, contacts=(False, False, True, True), object_names: Sequence[str] = ()
+) -> Reference:
     """A reference that holds ``keyframe`` for ``ticks`` frames (phase ``hold``)."""
     T = max(1, int(ticks))
     return reference_from_arrays(

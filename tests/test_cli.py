@@ -95,3 +95,12 @@ def test_bad_flags_exit_2():
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and r.stderr.startswith("error:")
     r = _run("fly")
     assert r.returncode == 2 and r.stderr.startswith("error:")
+
+
+def test_bench_sampler_prints_one_json_object():
+    r = _run("bench", "sampler", "--json", "--repeat", "1")
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout)
+    for key in ("per_tick_us", "per_env_batched_us", "baseline_us", "ratio", "baseline"):
+        assert key in result
+    assert result["per_tick_us"] > 0 and result["ratio"] == pytest.approx(result["per_tick_us"] / result["baseline_us"], rel=0.01)

@@ -143,7 +143,9 @@ def test_six_d_rotation_round_trips():
 def test_flow_of_a_planned_reference_starts_at_the_robot():
     """A plan built from where the robot stands gives offset-0 targets where its bodies are."""
     start = Keyframe(np.array([1.0, 2.0, 0.757]), yaw_quaternion(0.5), Q0)
-    ref = build_reference(start, [Phase("walk", Keyframe(np.array([1.5, 2.0, 0.757]), yaw_quaternion(0.5), Q0), (False, False, True, True))])
+    ref = build_reference(
+        start, [Phase("walk", Keyframe(np.array([1.5, 2.0, 0.757]), yaw_quaternion(0.5), Q0), (False, False, True, True))]
+    )
     p, R = ref.body_positions[0, 0], ref.body_rotations[0, 0]
     flow = sample_contact_flow(ref, 0, (p, R))
     np.testing.assert_allclose(flow.torso_position[0], 0.0, atol=1e-12)

@@ -65,7 +65,17 @@ def test_every_block_sits_where_the_spec_says():
     frame = frame_observation(state, bodies, _object(), action)
     older = rng.normal(size=(HISTORY, FRAME_OBS_SIZE))
     history = push_history(older, frame)
-    ref = build_reference(Keyframe(state.base_position, state.base_quaternion, state.joint_positions), [Phase("hold", Keyframe(state.base_position, state.base_quaternion, state.joint_positions), (False, False, True, True), 0.1)])
+    ref = build_reference(
+        Keyframe(state.base_position, state.base_quaternion, state.joint_positions),
+        [
+            Phase(
+                "hold",
+                Keyframe(state.base_position, state.base_quaternion, state.joint_positions),
+                (False, False, True, True),
+                0.1,
+            )
+        ],
+    )
     flow = sample_contact_flow(ref, 0, bodies.torso).as_vector()
     obs = policy_observation(flow, history)
     critic = np.concatenate([obs, critic_extras(state, bodies, flow)])
@@ -87,12 +97,19 @@ def test_every_block_sits_where_the_spec_says():
     ee = block("history[0].end_effector_positions").reshape(4, 3)
     np.testing.assert_allclose(ee[1], Ry.T @ (bodies.positions[2] - p_WT), atol=1e-12)  # right hand
     np.testing.assert_allclose(block("history[0].object_position"), Ry.T @ (_object().position - p_WT), atol=1e-12)
-    np.testing.assert_allclose(block("history[0].object_rotation"), rotation_to_6d(Ry.T @ quat_to_rotation(_object().quaternion)), atol=1e-12)
+    np.testing.assert_allclose(
+        block("history[0].object_rotation"), rotation_to_6d(Ry.T @ quat_to_rotation(_object().quaternion)), atol=1e-12
+    )
     corners = block("history[0].object_corners").reshape(8, 3)
     centre = Ry.T @ (_object().position - p_WT)
     np.testing.assert_allclose(corners.mean(axis=0), centre, atol=1e-12)
     for i in range(1, HISTORY):
-        np.testing.assert_array_equal(critic[SPEC.block(f"history[{i}].end_effector_positions").start : SPEC.block(f"history[{i}].object_corners").slice.stop], older[i - 1])
+        np.testing.assert_array_equal(
+            critic[
+                SPEC.block(f"history[{i}].end_effector_positions").start : SPEC.block(f"history[{i}].object_corners").slice.stop
+            ],
+            older[i - 1],
+        )
     # Robot at its offset-0 target: zero torso errors, identity rotation error.
     np.testing.assert_allclose(block("critic.torso_position_error"), 0.0, atol=1e-12)
     np.testing.assert_allclose(block("critic.torso_rotation_error"), [1, 0, 0, 0, 1, 0], atol=1e-12)
@@ -134,7 +151,12 @@ def test_batch_equals_single():
     states = [_state(rng) for _ in range(4)]
     batched = RobotState(*[np.stack([getattr(s, f) for s in states]) for f in RobotState.__dataclass_fields__])
     bodies = body_poses_from_state(batched)
-    obj = ObjectPose(np.tile(_object().position, (4, 1)), np.tile(_object().quaternion, (4, 1)), np.tile(_object().half_extents, (4, 1)), np.ones(4))
+    obj = ObjectPose(
+        np.tile(_object().position, (4, 1)),
+        np.tile(_object().quaternion, (4, 1)),
+        np.tile(_object().half_extents, (4, 1)),
+        np.ones(4),
+    )
     actions = rng.normal(size=(4, 29))
     frames = frame_observation(batched, bodies, obj, actions)
     for i, s in enumerate(states):

@@ -75,9 +75,13 @@ def test_ruckig_timed_phase_never_exceeds_its_limits(seed):
         joint_jerk=rng.uniform(10.0, 80.0, 29),
     )
     start = _kf()
-    end = _kf(x=rng.uniform(-1, 1), y=rng.uniform(-1, 1), z=rng.uniform(0.6, 0.8), yaw=rng.uniform(-1, 1), dq=rng.uniform(-0.5, 0.5, 29))
+    end = _kf(
+        x=rng.uniform(-1, 1), y=rng.uniform(-1, 1), z=rng.uniform(0.6, 0.8), yaw=rng.uniform(-1, 1), dq=rng.uniform(-0.5, 0.5, 29)
+    )
     # Hold before and after so the finite differences see the phase start and end at rest.
-    ref = build_reference(start, [Phase("hold", start, STAND, 0.2), Phase("move", end, STAND), Phase("hold", end, STAND, 0.2)], limits=limits)
+    ref = build_reference(
+        start, [Phase("hold", start, STAND, 0.2), Phase("move", end, STAND), Phase("hold", end, STAND, 0.2)], limits=limits
+    )
     dt = ref.dt
     x = np.concatenate([ref.pelvis_position, ref.joint_positions], axis=1)
     vmax = np.concatenate([np.full(3, limits.pelvis_velocity), limits.joint_velocity])

@@ -74,7 +74,14 @@ def test_update_equals_the_core():
     plan = _plan(start_tick=3)
     rng = np.random.default_rng(0)
     state = RobotState.standing(base_position=np.array([0.2, -0.1, 0.75]), base_quaternion=yaw_quaternion(0.3))
-    state = RobotState(state.base_position, state.base_quaternion, rng.normal(size=3), rng.normal(size=3), state.joint_positions + 0.05, state.joint_velocities)
+    state = RobotState(
+        state.base_position,
+        state.base_quaternion,
+        rng.normal(size=3),
+        rng.normal(size=3),
+        state.joint_positions + 0.05,
+        state.joint_velocities,
+    )
     bodies = body_poses_from_state(state)
     sampler.plan_input.FixValue(context, AbstractValue.Make(plan))
     sampler.robot_input.FixValue(context, AbstractValue.Make(RobotSnapshot(state, bodies)))
