@@ -118,3 +118,25 @@ class RobotSnapshot:
 
     state: RobotState
     bodies: BodyPoses
+
+
+@dataclass(frozen=True)
+class ObjectStates:
+    """Poses of the scene's movable objects, by name (the payload of the diagram's object port).
+
+    Attributes:
+        names: object names, in scene order.
+        poses: (M, 7) position (m) then quaternion (w, x, y, z) of each, world frame.
+        velocities: (M, 6) linear (m/s) then angular (rad/s) velocity of each, world frame.
+    """
+
+    names: tuple[str, ...]
+    poses: FloatArray
+    velocities: FloatArray
+
+    def pose(self, name: str) -> FloatArray:
+        """(7,) pose of object ``name``; `KeyError` naming the known objects if there is none."""
+        try:
+            return self.poses[self.names.index(name)]
+        except ValueError:
+            raise KeyError(f"no object {name!r} (objects: {', '.join(self.names)})") from None
