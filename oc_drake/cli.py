@@ -63,12 +63,36 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", type=Path, help="output folder (default runs/<timestamp>-demo)")
     demo.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    plan = sub.add_parser(
+        "plan",
+        help="plan one meta-skill with CF-Gen and write plan.npz and a kinematic replay",
+        description=(
+            "Plan a meta-skill from a random scene (--seed N) or a scene file (--scene S.yaml, with --object and "
+            "--goal X Y). Writes plan.npz (the dense reference, phase labels and the (T, 539) contact flow) and "
+            "replay.html (the robot following the plan, the object moving with it) into --out."
+        ),
+    )
+    plan.add_argument("--task", required=True, choices=list(_SKILLS), help="the meta-skill")
+    source = plan.add_mutually_exclusive_group(required=True)
+    source.add_argument("--seed", type=int, help="sample a scene and goal for the skill from this seed")
+    source.add_argument("--scene", type=Path, help="a scene YAML file")
+    plan.add_argument("--object", help="with --scene: the object to act on (default: the first that suits the skill)")
+    plan.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), help="with --scene: the object's target x, y (m)")
+    plan.add_argument("--yaw", type=float, help="with --scene: the object's target yaw (rad)")
+    plan.add_argument("--support", help="with --scene: a static prop to place the object on")
+    plan.add_argument("--out", type=Path, required=True, help="output folder")
+    plan.add_argument("--no-replay", action="store_true", help="skip replay.html")
+
     bench = sub.add_parser(
         "bench",
         help="run a benchmark (figures with a same-run baseline and their ratio)",
         description="Run a benchmark from benchmarks/ and print its figures; --json prints one JSON object.",
     )
-    bench.add_argument("name", choices=["sampler"], help="sampler: contact flow + observation per tick, one env and batched")
+    bench.add_argument(
+        "name",
+        choices=["sampler", "plan"],
+        help="sampler: contact flow + observation per tick; plan: CF-Gen plan times per skill",
+    )
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.add_argument("--repeat", type=_positive_int, default=15, help="timing rounds (default 15)")
     return parser
@@ -95,15 +119,81 @@ def _demo(args: argparse.Namespace) -> int:
 def _bench(args: argparse.Namespace) -> int:
     import json
 
-    from benchmarks import sampler
+    import importlib
 
-    result = sampler.run(repeat=args.repeat)
+    result = importlib.import_module(f"benchmarks.{args.name}").run(repeat=args.repeat)
     if args.json:
         print(json.dumps(result))
     else:
         width = max(len(k) for k in result)
         for key, value in result.items():
             print(f"{key:<{width}}  {value}")
+    return 0
+
+
+_SKILLS = ("carry-box", "relocate-ball", "push-suitcase", "slide-box", "kick-ball")
+
+
+def _plan(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from oc_drake.errors import InvalidSceneError
+    from oc_drake.models.scene import load_scene
+    from oc_drake.planning.cfgen import SKILLS, CfGen, Goal, object_states_from_scene, robot_state_from_scene
+    from oc_drake.planning.output import kinematic_replay, write_plan_npz
+    from oc_drake.planning.scenarios import random_scenario
+    from oc_drake.runs import write_json, write_scene
+
+    if args.seed is not None:
+        if args.object or args.goal or args.support or args.yaw is not None:
+            raise InvalidSceneError(
+                "--seed", "samples its own object and goal; --object, --goal, --yaw and --support go with --scene"
+            )
+        scene, goal = random_scenario(args.task, args.seed)
+    else:
+        scene = load_scene(args.scene)
+        kinds = SKILLS[args.task]
+        name = args.object or next((o.name for o in scene.movable_objects if o.kind in kinds), None)
+        if name is None:
+            raise InvalidSceneError("--object", f"the scene has no {' or '.join(kinds)} for {args.task}")
+        try:
+            obj = scene.object(name)
+        except KeyError:
+            raise InvalidSceneError("--object", f"no object {name!r} in the scene") from None
+        if args.goal is not None:
+            target = np.array(args.goal, dtype=float)
+            if not np.all(np.isfinite(target)):
+                raise InvalidSceneError("--goal", f"must be finite, got {args.goal}")
+        else:
+            # Default: 1 m to the left of the object as the robot sees it (2.5 m ahead for a kick).
+            p = np.array(obj.pose.position[:2])
+            d = p - np.array(scene.robot.position)
+            d /= max(float(np.linalg.norm(d)), 1e-9)
+            target = p + (2.5 * d if args.task == "kick-ball" else 1.0 * np.array([-d[1], d[0]]))
+        goal = Goal(args.task, name, target, args.yaw, args.support)
+    planner = CfGen(scene)
+    reference = planner.plan(robot_state_from_scene(scene), object_states_from_scene(scene), goal)
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    write_plan_npz(out / "plan.npz", reference)
+    write_scene(out / "scene.yaml", scene)
+    phases = [reference.phase_names[i] for i in reference.phase[np.r_[True, reference.phase[1:] != reference.phase[:-1]]]]
+    write_json(
+        out / "plan.json",
+        {
+            "task": args.task,
+            "object": goal.object,
+            "goal_position": [float(v) for v in goal.position],
+            "frames": reference.num_frames,
+            "duration_s": reference.duration_s,
+            "phases": phases,
+            "ik_solves": planner.ik.stats.solves,
+        },
+    )
+    if not args.no_replay:
+        kinematic_replay(scene, reference, out / "replay.html")
+    print(f"planned {args.task}: {reference.num_frames} ticks ({reference.duration_s:.1f} s), phases {' > '.join(phases)}")
+    print(f"wrote {out / 'plan.npz'}" + ("" if args.no_replay else f" and {out / 'replay.html'}"))
     return 0
 
 
@@ -115,6 +205,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _demo(args)
         if args.command == "bench":
             return _bench(args)
+        if args.command == "plan":
+            return _plan(args)
     except OcDrakeError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

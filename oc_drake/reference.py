@@ -475,6 +475,26 @@ def build_reference(
     )
 
 
+def transform_reference(reference: Reference, yaw: float, translation: FloatArray) -> Reference:
+    """``reference`` moved rigidly: rotated by ``yaw`` about world z, then shifted by ``translation`` (3,)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    qz = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+    t = np.asarray(translation, dtype=np.float64)
+    objects = reference.object_poses.copy()
+    if objects.size:
+        objects[..., :3] = objects[..., :3] @ Rz.T + t
+        objects[..., 3:] = quat_multiply(qz, objects[..., 3:])
+    return replace(
+        reference,
+        pelvis_position=reference.pelvis_position @ Rz.T + t,
+        pelvis_quaternion=quat_multiply(qz, reference.pelvis_quaternion),
+        object_poses=objects,
+        body_positions=reference.body_positions @ Rz.T + t,
+        body_rotations=Rz @ reference.body_rotations,
+    )
+
+
 def hold_reference(
     keyframe: Keyframe, ticks: int, *, contacts=(False, False, True, True), object_names: Sequence[str] = ()
 ) -> Reference:

@@ -1,0 +1,1 @@
+"""CF-Gen: contact anchors, keyframe IK, locomotion, phase templates and the planner."""

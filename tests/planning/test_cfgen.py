@@ -1,0 +1,247 @@
+"""CF-Gen over random scenes: anchors, keyframes, templates, replanning, invariance, refusals."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from oc_drake.errors import PlanningError
+from oc_drake.kinematics import ForwardKinematics
+from oc_drake.models import g1
+from oc_drake.models.scene import scene_from_dict
+from oc_drake.planning.anchors import SQUEEZE_DEPTH
+from oc_drake.planning.cfgen import SKILLS, TEMPLATES, CfGen, Goal, object_states_from_scene, robot_state_from_scene
+from oc_drake.planning.output import flow_along
+from oc_drake.planning.scenarios import random_scenario
+from oc_drake.reference import Reference
+from oc_drake.spatial import quat_multiply, quat_to_rotation, yaw_quaternion
+from oc_drake.state import ObjectStates, RobotState
+
+SCENES = 50
+OPTIONAL = {"stand", "waypoint", "align"}
+HANDS = ForwardKinematics((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))
+FEET = ForwardKinematics((g1.LEFT_FOOT_BODY, g1.RIGHT_FOOT_BODY))
+LOWER, UPPER = g1.joint_limits()
+
+
+def _plan(skill: str, seed: int) -> tuple[Reference, object, Goal]:
+    scene, goal = random_scenario(skill, seed)
+    return CfGen(scene).plan(robot_state_from_scene(scene), object_states_from_scene(scene), goal), scene, goal
+
+
+def _phase_runs(ref: Reference) -> list[tuple[str, np.ndarray]]:
+    """(phase name, frame indices) for each run of equal labels."""
+    runs: list[tuple[str, list[int]]] = []
+    for k, p in enumerate(ref.phase):
+        name = ref.phase_names[p]
+        if runs and runs[-1][0] == name:
+            runs[-1][1].append(k)
+        else:
+            runs.append((name, [k]))
+    return [(n, np.array(ix)) for n, ix in runs]
+
+
+def _palms(ref: Reference, k: int) -> np.ndarray:
+    p, R = HANDS(ref.pelvis_position[k], ref.pelvis_quaternion[k], ref.joint_positions[k])
+    return np.array([p[0] + R[0] @ g1.HAND_PALM_POINT[g1.LEFT_HAND_BODY], p[1] + R[1] @ g1.HAND_PALM_POINT[g1.RIGHT_HAND_BODY]])
+
+
+def _check_common(ref: Reference, skill: str) -> None:
+    # Joint limits everywhere; waist roll and yaw locked at zero.
+    assert np.all(ref.joint_positions >= LOWER - 1e-9) and np.all(ref.joint_positions <= UPPER + 1e-9)
+    for name in ("waist_roll_joint", "waist_yaw_joint"):
+        np.testing.assert_allclose(ref.joint_positions[:, g1.JOINT_INDEX[name]], 0.0, atol=1e-9)
+    runs = _phase_runs(ref)
+    order = [n for n, _ in runs if n not in OPTIONAL]
+    template = [n for n, _ in TEMPLATES[skill] if n not in OPTIONAL]
+    assert order == template, f"{skill}: phases {order} != template {template}"
+    flags = dict(TEMPLATES[skill])
+    for name, frames in runs:
+        if name in OPTIONAL and name != "align":
+            assert not ref.contacts[frames][:, :2].any(), name
+            continue
+        expected = flags[name]
+        end = ref.contacts[frames[-1], :2]
+        np.testing.assert_array_equal(end, expected, err_msg=f"{skill}: hand flags at the end of {name}")
+        if not any(expected):
+            assert not ref.contacts[frames][:, :2].any(), f"{skill}: hands flagged during {name}"
+        elif name != "crouch_contact":
+            assert ref.contacts[frames][:, :2].all(), f"{skill}: hands not flagged throughout {name}"
+
+
+def _feet_flat_on_floor(ref: Reference, k: int) -> None:
+    p, R = FEET(ref.pelvis_position[k], ref.pelvis_quaternion[k], ref.joint_positions[k])
+    for side in range(2):
+        sole = p[side] + R[side] @ np.array([0.0, 0.0, g1.SOLE_Z])
+        assert abs(sole[2]) < 0.004, f"sole at {sole[2]:.4f} m"
+        assert np.degrees(np.arccos(np.clip(R[side][2, 2], -1, 1))) < 1.5
+
+
+@pytest.mark.parametrize("skill", ["carry-box", "relocate-ball"])
+def test_grasp_keyframes_over_random_scenes(skill):
+    for seed in range(SCENES):
+        ref, scene, goal = _plan(skill, seed)
+        _check_common(ref, skill)
+        obj = scene.object(goal.object)
+        runs = dict(_phase_runs(ref))
+        k = runs["crouch_grasp"][-1]  # the grasp keyframe
+        palms = _palms(ref, k)
+        centre = np.array(obj.pose.position)
+        R = obj.pose.rotation
+        inset = g1.HAND_SPHERE_RADIUS - SQUEEZE_DEPTH
+        if obj.kind == "ball":
+            dist = np.linalg.norm(palms - centre, axis=1)
+            np.testing.assert_allclose(dist, obj.size[0] + inset, atol=0.01, err_msg=f"seed {seed}")
+        else:
+            local = (palms - centre) @ R  # palms in the box frame
+            half = np.array(obj.half_extents)
+            axis = int(np.argmax(np.abs(local[0, :2]) - half[:2]))  # the face the left palm is on
+            for side in range(2):
+                assert abs(abs(local[side, axis]) - (half[axis] + inset)) < 0.01, f"seed {seed}: palm off its face"
+                other = 1 - axis
+                assert abs(local[side, other]) <= half[other] + 1e-6 and abs(local[side, 2]) <= half[2] + 1e-6
+            assert np.sign(local[0, axis]) != np.sign(local[1, axis])  # opposite faces
+        _feet_flat_on_floor(ref, k)
+        _feet_flat_on_floor(ref, runs["crouch_place"][-1])
+        # The object ends at the goal.
+        np.testing.assert_allclose(ref.object_poses[-1, 0, :2], goal.position, atol=1e-6)
+
+
+@pytest.mark.parametrize("skill", ["push-suitcase", "slide-box", "kick-ball"])
+def test_contact_skills_over_random_scenes(skill):
+    for seed in range(SCENES):
+        ref, scene, goal = _plan(skill, seed)
+        _check_common(ref, skill)
+        final = ref.object_poses[-1, 0, :2]
+        if skill == "push-suitcase":
+            k = dict(_phase_runs(ref))["crouch_contact"][-1]
+            _feet_flat_on_floor(ref, k)
+            # The suitcase centre is predicted at the goal.
+            np.testing.assert_allclose(final, goal.position, atol=0.05, err_msg=f"seed {seed}")  # footstep discretization
+        elif skill == "slide-box":
+            start = np.array(scene.object(goal.object).pose.position[:2])
+            direction = (final - start) / np.linalg.norm(final - start)
+            assert np.linalg.norm(final - start) > 0.3
+            assert np.all(ref.contacts[dict(_phase_runs(ref))["slide"], 3])  # the sliding foot stays in contact
+            assert float(direction @ (goal.position - start)) > 0
+        else:
+            np.testing.assert_allclose(final, goal.position, atol=1e-6)
+            strike = dict(_phase_runs(ref))["strike"]
+            right = ref.contacts[strike, 3]
+            assert right.any() and not right.all()  # a brief contact inside the strike
+
+
+def _moved_scene(scene, goal, yaw, shift):
+    c, s = np.cos(yaw), np.sin(yaw)
+    Rz = np.array([[c, -s], [s, c]])
+    d = scene.to_dict()
+    d["robot"]["position"] = [*(Rz @ np.array(d["robot"]["position"]) + shift)]
+    d["robot"]["yaw"] = d["robot"]["yaw"] + yaw
+    for o in d["objects"]:
+        p = np.array(o["pose"]["position"])
+        o["pose"]["position"] = [*(Rz @ p[:2] + shift), p[2]]
+        o["pose"]["quaternion"] = [*quat_multiply(yaw_quaternion(yaw), np.array(o["pose"]["quaternion"]))]
+    return scene_from_dict(d), replace(goal, position=Rz @ goal.position + shift)
+
+
+@pytest.mark.parametrize("skill", list(SKILLS))
+def test_plan_is_invariant_to_moving_the_scene(skill):
+    rng = np.random.default_rng(7)
+    for seed in (1, 2):
+        scene, goal = random_scenario(skill, seed)
+        ref = CfGen(scene).plan(robot_state_from_scene(scene), object_states_from_scene(scene), goal)
+        moved, moved_goal = _moved_scene(scene, goal, float(rng.uniform(-np.pi, np.pi)), rng.uniform(-5, 5, 2))
+        ref2 = CfGen(moved).plan(robot_state_from_scene(moved), object_states_from_scene(moved), moved_goal)
+        assert ref.num_frames == ref2.num_frames
+        np.testing.assert_allclose(flow_along(ref), flow_along(ref2), atol=1e-6, rtol=0)
+
+
+@pytest.mark.parametrize("skill", ["carry-box", "relocate-ball", "push-suitcase"])
+def test_replan_from_a_perturbed_object_starts_at_the_robot_and_reaches_the_object(skill):
+    for seed in (0, 4, 9):
+        scene, goal = random_scenario(skill, seed)
+        planner = CfGen(scene)
+        objects = object_states_from_scene(scene)
+        ref = planner.plan(robot_state_from_scene(scene), objects, goal)
+        k = int(dict(_phase_runs(ref))["approach"][len(dict(_phase_runs(ref))["approach"]) // 2])
+        robot = RobotState.standing(ref.joint_positions[k], ref.pelvis_position[k], ref.pelvis_quaternion[k])
+        poses = objects.poses.copy()
+        poses[0, :2] += [0.10, -0.08]
+        poses[0, 3:] = quat_multiply(yaw_quaternion(0.5), poses[0, 3:])
+        moved = ObjectStates(objects.names, poses, objects.velocities)
+        new = planner.replan(robot, moved, goal)
+        np.testing.assert_allclose(new.pelvis_position[0], robot.base_position, atol=1e-9)
+        np.testing.assert_allclose(new.joint_positions[0], robot.joint_positions, atol=1e-9)
+        np.testing.assert_allclose(new.object_poses[0, 0, :3], poses[0, :3], atol=1e-9)
+        np.testing.assert_allclose(quat_to_rotation(new.object_poses[0, 0, 3:]), quat_to_rotation(poses[0, 3:]), atol=1e-9)
+        contact = "crouch_grasp" if skill != "push-suitcase" else "crouch_contact"
+        kc = dict(_phase_runs(new))[contact][-1]
+        palms = _palms(new, kc)
+        half = np.array(scene.object(goal.object).half_extents)
+        local = (palms - poses[0, :3]) @ quat_to_rotation(poses[0, 3:])
+        # The palms touch the moved object (inside its bounding box grown by a hand sphere).
+        assert np.all(np.abs(local) <= half + g1.HAND_SPHERE_RADIUS + 0.01), f"seed {seed}"
+
+
+def test_replan_while_carrying_carries_on():
+    scene, goal = random_scenario("carry-box", 2)
+    planner = CfGen(scene)
+    ref = planner.plan(robot_state_from_scene(scene), object_states_from_scene(scene), goal)
+    transport = dict(_phase_runs(ref))["transport"]
+    k = int(transport[len(transport) // 2])
+    robot = RobotState.standing(ref.joint_positions[k], ref.pelvis_position[k], ref.pelvis_quaternion[k])
+    objects = ObjectStates(("box",), ref.object_poses[k].copy(), np.zeros((1, 6)))
+    new = planner.replan(robot, objects, goal)
+    names = [n for n, _ in _phase_runs(new)]
+    assert names[0] == "transport" and "crouch_grasp" not in names
+    np.testing.assert_allclose(new.object_poses[-1, 0, :2], goal.position, atol=1e-6)
+
+
+def _box_scene(size, z, extra=()):
+    return scene_from_dict(
+        {
+            "objects": [
+                {"name": "box", "kind": "box", "size": size, "mass": 1.0, "pose": {"position": [1.0, 0.0, z]}},
+                *extra,
+            ]
+        }
+    )
+
+
+def _plan_scene(scene, goal):
+    return CfGen(scene).plan(robot_state_from_scene(scene), object_states_from_scene(scene), goal)
+
+
+def test_unreachable_goals_raise_planning_error():
+    high = _box_scene(
+        [0.3, 0.3, 0.3],
+        3.0,
+        [{"name": "tower", "kind": "table", "size": [0.5, 0.5, 2.85], "pose": {"position": [1.0, 0.0, 1.425]}}],
+    )
+    with pytest.raises(PlanningError, match="carry-box"):
+        _plan_scene(high, Goal("carry-box", "box", np.array([0.0, 1.5])))
+    tiny = _box_scene([0.01, 0.01, 0.01], 0.005)
+    with pytest.raises(PlanningError, match="no graspable face pair"):
+        _plan_scene(tiny, Goal("carry-box", "box", np.array([0.0, 1.5])))
+    walled = _box_scene(
+        [0.3, 0.3, 0.3], 0.15, [{"name": "wall", "kind": "wall", "size": [0.2, 3.0, 1.0], "pose": {"position": [2.0, 1.0, 0.5]}}]
+    )
+    with pytest.raises(PlanningError, match="inside wall 'wall'"):
+        _plan_scene(walled, Goal("carry-box", "box", np.array([2.0, 1.0])))
+    with pytest.raises(PlanningError, match="unknown skill"):
+        _plan_scene(walled, Goal("juggle", "box", np.array([2.0, 1.0])))
+    with pytest.raises(PlanningError, match="is a box"):
+        _plan_scene(walled, Goal("kick-ball", "box", np.array([2.0, 1.0])))
+
+
+def test_torso_adaptation_off_cannot_reach_a_floor_box():
+    from oc_drake.planning.cfgen import CfGenConfig
+
+    scene = _box_scene([0.3, 0.3, 0.25], 0.125)
+    goal = Goal("carry-box", "box", np.array([0.0, 1.5]))
+    assert _plan_scene(scene, goal).num_frames > 0
+    planner = CfGen(scene, CfGenConfig(torso_adaptation=False))
+    with pytest.raises(PlanningError, match="crouch_grasp"):
+        planner.plan(robot_state_from_scene(scene), object_states_from_scene(scene), goal)
