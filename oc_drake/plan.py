@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from oc_drake.contact_flow import FlowTargets
 from oc_drake.reference import Reference
 
@@ -24,6 +26,16 @@ class Plan:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "targets", FlowTargets.from_reference(self.reference))
+        for value in (*vars(self.reference).values(), self.targets.frames):
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False
+
+    def __copy__(self) -> Plan:
+        return self
+
+    def __deepcopy__(self, memo: dict[int, object]) -> Plan:
+        """A plan is immutable (its arrays are read-only), so Drake's state copies share it instead of copying MBs per tick."""
+        return self
 
     def frame(self, tick: int) -> int:
         """The reference frame index of control tick ``tick``."""

@@ -104,3 +104,64 @@ def test_bench_sampler_prints_one_json_object():
     for key in ("per_tick_us", "per_env_batched_us", "baseline_us", "ratio", "baseline"):
         assert key in result
     assert result["per_tick_us"] > 0 and result["ratio"] == pytest.approx(result["per_tick_us"] / result["baseline_us"], rel=0.01)
+
+
+def test_plan_from_a_seed_writes_npz_and_replay(tmp_path):
+    import numpy as np
+
+    out = tmp_path / "plan"
+    r = _run("plan", "--task", "carry-box", "--seed", "3", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    data = np.load(out / "plan.npz")
+    T = len(data["time"])
+    assert data["contact_flow"].shape == (T, 539)
+    assert data["joint_positions"].shape == (T, 29) and data["contacts"].shape == (T, 4)
+    phases = [str(p) for p in data["phase_names"]]
+    assert "crouch_grasp" in phases and "transport" in phases
+    html = (out / "replay.html").read_text()
+    assert "box" in html and len(html) > 100_000
+    summary = json.loads((out / "plan.json").read_text())
+    assert summary["task"] == "carry-box" and summary["frames"] == T
+
+
+def test_plan_from_a_scene_file(tmp_path):
+    r = _run(
+        "plan",
+        "--task",
+        "carry-box",
+        "--scene",
+        str(SCENES_DIR / "default.yaml"),
+        "--goal",
+        "0.5",
+        "1.2",
+        "--out",
+        str(tmp_path),
+        "--no-replay",
+    )
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "plan.npz").exists() and not (tmp_path / "replay.html").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (
+            ["--task", "kick-ball", "--scene", str(SCENES_DIR / "default.yaml")],
+            "error: --object: the scene has no ball for kick-ball",
+        ),
+        (
+            ["--task", "carry-box", "--scene", str(SCENES_DIR / "default.yaml"), "--object", "crate"],
+            "error: --object: no object 'crate'",
+        ),
+        (["--task", "carry-box", "--seed", "1", "--goal", "1", "2"], "error: --seed: samples its own object and goal"),
+        (
+            ["--task", "carry-box", "--scene", str(SCENES_DIR / "default.yaml"), "--goal", "1", "0.0", "--support", "nope"],
+            "error: carry-box: no support 'nope'",
+        ),
+        (["--task", "fly", "--seed", "1"], "error: oc-drake plan: argument --task: invalid choice"),
+    ],
+)
+def test_plan_bad_input_is_one_line_exit_2(tmp_path, args, expected):
+    r = _run("plan", *args, "--out", str(tmp_path / "o"))
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith(expected) and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr

@@ -1,0 +1,98 @@
+"""CfGenSystem: port contract, the first plan at initialization, replans on request, reset repeatability."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydrake.common.value import AbstractValue
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
+
+from oc_drake.observation import body_poses_from_state
+from oc_drake.plan import Plan
+from oc_drake.planning.cfgen import CfGen, object_states_from_scene, robot_state_from_scene
+from oc_drake.planning.scenarios import random_scenario
+from oc_drake.state import RobotSnapshot
+from oc_drake.systems.cf_gen import CfGenSystem
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    scene, goal = random_scenario("carry-box", 5)
+    return scene, goal, CfGen(scene)
+
+
+def _diagram(scenario, request: float):
+    scene, goal, planner = scenario
+    robot = robot_state_from_scene(scene)
+    b = DiagramBuilder()
+    cf = b.AddSystem(CfGenSystem(planner=planner, goal=goal))
+    snapshot = b.AddSystem(ConstantValueSource(AbstractValue.Make(RobotSnapshot(robot, body_poses_from_state(robot)))))
+    objects = b.AddSystem(ConstantValueSource(AbstractValue.Make(object_states_from_scene(scene))))
+    req = b.AddSystem(ConstantVectorSource(np.array([request])))
+    b.Connect(snapshot.get_output_port(), cf.robot_input)
+    b.Connect(objects.get_output_port(), cf.objects_input)
+    b.Connect(req.get_output_port(), cf.replan_request_input)
+    return b.Build(), cf
+
+
+def test_port_contract(scenario):
+    scene, goal, planner = scenario
+    cf = CfGenSystem(planner=planner, goal=goal)
+    assert [cf.get_input_port(i).get_name() for i in range(cf.num_input_ports())] == ["robot", "objects", "replan_request"]
+    assert [cf.get_output_port(i).get_name() for i in range(cf.num_output_ports())] == ["plan"]
+    assert not cf.HasAnyDirectFeedthrough()
+
+
+def test_first_plan_at_initialization_and_no_replan_without_cause(scenario):
+    diagram, cf = _diagram(scenario, 0.0)
+    sim = Simulator(diagram)
+    sim.Initialize()
+    ctx = cf.GetMyContextFromRoot(sim.get_context())
+    plan = cf.plan_output.Eval(ctx)
+    assert isinstance(plan, Plan) and plan.start_tick == 0
+    assert plan.reference.phase_name(0) == "approach"
+    sim.AdvanceTo(0.2)
+    later = cf.plan_output.Eval(ctx)  # the robot is where the plan says: no replan
+    assert later.start_tick == 0
+    np.testing.assert_array_equal(later.reference.joint_positions, plan.reference.joint_positions)
+    assert cf.status(ctx).replans == 0 and cf.status(ctx).events == ((0, "plan"),)
+
+
+def test_monitor_request_replans_from_the_current_tick(scenario):
+    diagram, cf = _diagram(scenario, 1.0)
+    sim = Simulator(diagram)
+    sim.Initialize()
+    ctx = cf.GetMyContextFromRoot(sim.get_context())
+    sim.AdvanceTo(0.021)
+    plan = cf.plan_output.Eval(ctx)
+    assert plan.start_tick == 1
+    status = cf.status(ctx)
+    assert status.replans == 1 and status.events[-1] == (1, "replan: monitor request")
+
+
+def test_reset_from_a_cloned_context_repeats_the_run(scenario):
+    diagram, cf = _diagram(scenario, 1.0)
+    sim = Simulator(diagram)
+    initial = sim.get_context().Clone()
+    runs = []
+    for _ in range(2):
+        sim.get_mutable_context().SetTimeStateAndParametersFrom(initial)
+        sim.Initialize()
+        sim.AdvanceTo(0.05)
+        ctx = cf.GetMyContextFromRoot(sim.get_context())
+        plan = cf.plan_output.Eval(ctx)
+        runs.append((plan.start_tick, plan.reference.joint_positions.copy(), cf.status(ctx).events))
+    assert runs[0][0] == runs[1][0] and runs[0][2] == runs[1][2]
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+
+
+def test_plan_is_shared_not_copied_by_drake_state(scenario):
+    """Drake deep-copies abstract values; a Plan (read-only arrays) is shared instead of copied every tick."""
+    scene, goal, planner = scenario
+    ref = planner.plan(robot_state_from_scene(scene), object_states_from_scene(scene), goal)
+    plan = Plan(ref, 0)
+    assert AbstractValue.Make(plan).Clone().get_value() is plan
+    with pytest.raises(ValueError, match="read-only"):
+        plan.reference.joint_positions[0, 0] = 1.0
