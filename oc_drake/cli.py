@@ -117,9 +117,8 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    import json
-
     import importlib
+    import json
 
     result = importlib.import_module(f"benchmarks.{args.name}").run(repeat=args.repeat)
     if args.json:
