@@ -245,3 +245,17 @@ def test_torso_adaptation_off_cannot_reach_a_floor_box():
     planner = CfGen(scene, CfGenConfig(torso_adaptation=False))
     with pytest.raises(PlanningError, match="crouch_grasp"):
         planner.plan(robot_state_from_scene(scene), object_states_from_scene(scene), goal)
+
+
+def test_carry_a_box_from_the_floor_onto_a_table():
+    table = {"name": "table", "kind": "table", "size": [0.6, 0.6, 0.5], "pose": {"position": [0.6, 1.6, 0.25]}}
+    scene = _box_scene([0.3, 0.3, 0.3], 0.15, [table])
+    goal = Goal("carry-box", "box", np.array([0.6, 1.6]), support="table")
+    ref = _plan_scene(scene, goal)
+    _check_common(ref, "carry-box")
+    placed = ref.object_poses[-1, 0]
+    np.testing.assert_allclose(placed[:2], [0.6, 1.6], atol=1e-6)
+    assert placed[2] == pytest.approx(0.5 + 0.15)  # resting on the table top
+    # Without the support the same target lies inside the table: refused.
+    with pytest.raises(PlanningError, match="inside table 'table'"):
+        _plan_scene(scene, Goal("carry-box", "box", np.array([0.6, 1.6])))
