@@ -68,13 +68,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="plan one meta-skill with CF-Gen and write plan.npz and a kinematic replay",
         description=(
             "Plan a meta-skill from a random scene (--seed N) or a scene file (--scene S.yaml, with --object and "
-            "--goal X Y). Writes plan.npz (the dense reference, phase labels and the (T, 539) contact flow) and "
-            "replay.html (the robot following the plan, the object moving with it) into --out."
+            "--goal X Y); a chaining task (stack-boxes, push-stack, carry-push, relocate-kick, push-relocate) from "
+            "--seed N; or a whole plan JSON (--plan-file F.json, against --scene or the default scene). Writes "
+            "plan.npz (the dense reference, phase labels and the (T, 539) contact flow), plan.json and replay.html "
+            "(the robot following the plan, the objects moving with it) into --out."
         ),
     )
-    plan.add_argument("--task", required=True, choices=list(_SKILLS), help="the meta-skill")
-    source = plan.add_mutually_exclusive_group(required=True)
-    source.add_argument("--seed", type=int, help="sample a scene and goal for the skill from this seed")
+    plan.add_argument("--task", choices=list(_SKILLS + _CHAINS), help="a meta-skill or a chaining task (see docs/tasks.md)")
+    plan.add_argument(
+        "--plan-file", type=Path, help="a plan JSON (the VLM format, docs/vlm.md), against --scene or the default scene"
+    )
+    source = plan.add_mutually_exclusive_group()
+    source.add_argument("--seed", type=int, help="sample a scene and goal for the task from this seed")
     source.add_argument("--scene", type=Path, help="a scene YAML file")
     plan.add_argument("--object", help="with --scene: the object to act on (default: the first that suits the skill)")
     plan.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), help="with --scene: the object's target x, y (m)")
@@ -131,17 +136,41 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 _SKILLS = ("carry-box", "relocate-ball", "push-suitcase", "slide-box", "kick-ball")
+_CHAINS = ("stack-boxes", "push-stack", "carry-push", "relocate-kick", "push-relocate")
 
 
 def _plan(args: argparse.Namespace) -> int:
+    from oc_drake.errors import InvalidSceneError
+    from oc_drake.models.scene import default_scene, load_scene
+
+    if args.plan_file is not None:
+        if args.task is not None or args.seed is not None:
+            raise InvalidSceneError("--plan-file", "takes its task from the file; use it with --scene only")
+        from oc_drake.tasks.plan_json import load_plan_file
+
+        scene = load_scene(args.scene) if args.scene is not None else default_scene()
+        return _plan_task(args, scene, load_plan_file(args.plan_file, scene))
+    if args.task is None:
+        raise InvalidSceneError("--task", "give a meta-skill or a chaining task (or --plan-file)")
+    if args.seed is None and args.scene is None:
+        raise InvalidSceneError("--task", "give --seed N or --scene FILE")
+    if args.task in _CHAINS:
+        if args.scene is not None:
+            raise InvalidSceneError("--scene", f"{args.task} samples its scene from --seed; for a scene file, write a plan JSON")
+        from oc_drake.tasks.chains import chain_scenario
+
+        scene, task = chain_scenario(args.task, args.seed)
+        return _plan_task(args, scene, task)
+    return _plan_skill(args)
+
+
+def _plan_skill(args: argparse.Namespace) -> int:
     import numpy as np
 
     from oc_drake.errors import InvalidSceneError
     from oc_drake.models.scene import load_scene
     from oc_drake.planning.cfgen import SKILLS, CfGen, Goal, object_states_from_scene, robot_state_from_scene
-    from oc_drake.planning.output import kinematic_replay, write_plan_npz
     from oc_drake.planning.scenarios import random_scenario
-    from oc_drake.runs import write_json, write_scene
 
     if args.seed is not None:
         if args.object or args.goal or args.support or args.yaw is not None:
@@ -172,6 +201,36 @@ def _plan(args: argparse.Namespace) -> int:
         goal = Goal(args.task, name, target, args.yaw, args.support)
     planner = CfGen(scene)
     reference = planner.plan(robot_state_from_scene(scene), object_states_from_scene(scene), goal)
+    extra = {"object": goal.object, "goal_position": [float(v) for v in goal.position], "ik_solves": planner.ik.stats.solves}
+    return _write_plan(args, scene, reference, args.task, extra)
+
+
+def _plan_task(args: argparse.Namespace, scene, task) -> int:  # type: ignore[no-untyped-def]
+    from oc_drake.planning.cfgen import object_states_from_scene, robot_state_from_scene
+    from oc_drake.tasks.stages import TaskPlanner, predicted_objects
+
+    planner = TaskPlanner(scene, task)
+    objects = object_states_from_scene(scene)
+    plan = planner.plan_all(robot_state_from_scene(scene), objects)
+    final = predicted_objects(plan, objects)
+    extra = {
+        "stages": [
+            {"object": s.object, "skill": s.skill, "target": [float(v) for v in s.target.position_xy], "support": s.support}
+            for s in task.stages
+        ],
+        "stage_starts": list(plan.stage_starts),
+        "predicted_success": planner.success(final),
+        "ik_solves": planner.cfgen.ik.stats.solves,
+    }
+    return _write_plan(args, scene, plan.reference, task.name, extra)
+
+
+def _write_plan(args: argparse.Namespace, scene, reference, name: str, extra: dict) -> int:  # type: ignore[no-untyped-def]
+    import numpy as np
+
+    from oc_drake.planning.output import kinematic_replay, write_plan_npz
+    from oc_drake.runs import write_json, write_scene
+
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     write_plan_npz(out / "plan.npz", reference)
@@ -179,19 +238,11 @@ def _plan(args: argparse.Namespace) -> int:
     phases = [reference.phase_names[i] for i in reference.phase[np.r_[True, reference.phase[1:] != reference.phase[:-1]]]]
     write_json(
         out / "plan.json",
-        {
-            "task": args.task,
-            "object": goal.object,
-            "goal_position": [float(v) for v in goal.position],
-            "frames": reference.num_frames,
-            "duration_s": reference.duration_s,
-            "phases": phases,
-            "ik_solves": planner.ik.stats.solves,
-        },
+        {"task": name, "frames": reference.num_frames, "duration_s": reference.duration_s, "phases": phases, **extra},
     )
     if not args.no_replay:
         kinematic_replay(scene, reference, out / "replay.html")
-    print(f"planned {args.task}: {reference.num_frames} ticks ({reference.duration_s:.1f} s), phases {' > '.join(phases)}")
+    print(f"planned {name}: {reference.num_frames} ticks ({reference.duration_s:.1f} s), phases {' > '.join(phases)}")
     print(f"wrote {out / 'plan.npz'}" + ("" if args.no_replay else f" and {out / 'replay.html'}"))
     return 0
 

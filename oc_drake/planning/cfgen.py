@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from oc_drake.errors import PlanningError
 from oc_drake.kinematics import ForwardKinematics, standing_base_height
 from oc_drake.models import g1
+from oc_drake.models.objects import object_primitives
 from oc_drake.models.scene import SceneSpec
 from oc_drake.planning.anchors import (
     PRE_GRASP_CLEARANCE,
@@ -111,6 +112,8 @@ class Goal:
     position: FloatArray
     yaw: float | None = None
     support: str | None = None
+    support_top: float | None = None
+    """Height of the support's top, m; resolved by `CfGen.plan` from the current object states."""
 
 
 @dataclass(frozen=True)
@@ -167,6 +170,7 @@ class CfGen:
         motion, so its contact flow (in the torso-yaw frame) is the same.
         """
         self._check_goal(goal, objects)
+        goal = replace(goal, support_top=self.support_height(goal, objects))
         return self._in_local_frame(robot, objects, goal, lambda r, o, g: self._plan_local(r, o, g, stage=stage))
 
     def _in_local_frame(self, robot: RobotState, objects: ObjectStates, goal: Goal, fn) -> Reference:  # type: ignore[no-untyped-def]
@@ -224,6 +228,7 @@ class CfGen:
         template, from where the robot stands now.
         """
         obj = self._check_goal(goal, objects)
+        goal = replace(goal, support_top=self.support_height(goal, objects))
         if goal.skill in ("carry-box", "relocate-ball") and self._holding(robot, obj):
 
             def carry_on(r: RobotState, o: ObjectStates, g: Goal) -> Reference:
@@ -261,18 +266,22 @@ class CfGen:
         spec = self.scene.object(goal.object)
         return ObjectGeometry.from_pose(spec.kind, objects.pose(goal.object), np.array(spec.half_extents))
 
-    def support_height(self, goal: Goal) -> float:
-        """Top of the goal's support (0 for the floor), m."""
+    def support_height(self, goal: Goal, objects: ObjectStates | None = None) -> float:
+        """Top of the goal's support (0 for the floor), m; a movable support is read from ``objects``."""
+        if goal.support_top is not None:
+            return goal.support_top
         if goal.support is None:
             return 0.0
         try:
             prop = self.scene.object(goal.support)
         except KeyError:
             raise PlanningError(f"{goal.skill}: no support {goal.support!r} in the scene") from None
-        if prop.movable:
-            return prop.pose.position[2] + prop.half_extents[2]
-        top = prop.pose.position[2] + prop.half_extents[2]
-        return float(top)
+        if goal.support == goal.object:
+            raise PlanningError(f"{goal.skill}: the object cannot be its own support")
+        z = prop.pose.position[2]
+        if prop.movable and objects is not None and goal.support in objects.names:
+            z = float(objects.pose(goal.support)[2])
+        return float(z + prop.half_extents[2])
 
     def _check_target_free(self, goal: Goal, obj: ObjectGeometry) -> None:
         """Refuse a target whose placed object would overlap a static prop (a wall, the inside of a table)."""
@@ -283,14 +292,16 @@ class CfGen:
             if prop.movable or prop.name == goal.support:
                 continue
             R = prop.pose.rotation
-            local = R.T @ (np.array([goal.position[0], goal.position[1], 0.0]) - np.array(prop.pose.position))
-            h = np.array(prop.half_extents)
-            inside_xy = abs(local[0]) < h[0] + r * 0.5 and abs(local[1]) < h[1] + r * 0.5
-            prop_lo, prop_hi = prop.pose.position[2] - h[2], prop.pose.position[2] + h[2]
-            if inside_xy and lo_z < prop_hi and hi_z > prop_lo:
-                raise PlanningError(
-                    f"{goal.skill}: target ({goal.position[0]:.2f}, {goal.position[1]:.2f}) lies inside {prop.kind} {prop.name!r}"
-                )
+            # Check the prop's parts (a shelf's board and panels), not its bounding box: under a shelf is free.
+            for part in object_primitives(prop.kind, prop.size):
+                h = np.array(part.size) / 2 if part.kind == "box" else np.full(3, part.size[0])
+                centre = np.array(prop.pose.position) + R @ np.array(part.position)
+                local = R.T @ (np.array([goal.position[0], goal.position[1], centre[2]]) - centre)
+                inside_xy = abs(local[0]) < h[0] + r * 0.5 and abs(local[1]) < h[1] + r * 0.5
+                if inside_xy and lo_z < centre[2] + h[2] and hi_z > centre[2] - h[2]:
+                    raise PlanningError(
+                        f"{goal.skill}: target ({goal.position[0]:.2f}, {goal.position[1]:.2f}) lies inside {prop.kind} {prop.name!r}"
+                    )
 
     # ------------------------------------------------------------------------------------------
     # Shared pieces
@@ -544,7 +555,7 @@ class CfGen:
         R = yaw_rotation(turn)
         # The palms relative to the object, rotated with it.
         mid = (held.left_palm + held.right_palm) / 2
-        support = self.support_height(goal)
+        support = self.support_height(goal)  # resolved into goal.support_top by plan()
         centre = np.array([*target_xy, support + obj.height / 2])
         place_mid = centre - R @ rel
         if place_mid[2] < 0.08:
@@ -622,9 +633,15 @@ class CfGen:
             phase="crouch_contact",
             object_pose=object_pose,
         )
-        contact = self._hands_keyframe(
-            pre, anchor.contact_stance, yaw, hands, skill=skill, phase="crouch_contact", object_pose=object_pose
-        )
+        # Push walking upright when the hands allow it: a crouched, pitched pelvis leaves the legs little reach.
+        try:
+            contact = self._hands_keyframe(
+                pre, anchor.contact_stance, yaw, hands, skill=skill, phase="crouch_contact", object_pose=object_pose, upright=True
+            )
+        except PlanningError:
+            contact = self._hands_keyframe(
+                pre, anchor.contact_stance, yaw, hands, skill=skill, phase="crouch_contact", object_pose=object_pose
+            )
         phases += [Phase("crouch_contact", pre, HANDS_OFF), Phase("crouch_contact", contact, HANDS_ON)]
         current = contact
         pelvis = contact.pelvis_position[:2].copy()

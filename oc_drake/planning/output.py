@@ -50,8 +50,16 @@ def write_plan_npz(path: Path, reference: Reference) -> None:
     )
 
 
+MAX_REPLAY_FRAMES = 1200
+"""Frames of a replay at most (a long task is recorded at a lower rate to keep the file small)."""
+
+
 def kinematic_replay(scene: SceneSpec, reference: Reference, path: Path, *, fps: float = 25.0) -> None:
-    """Write a self-contained Meshcat recording of the robot following ``reference`` (no dynamics)."""
+    """Write a self-contained Meshcat recording of the robot following ``reference`` (no dynamics).
+
+    Recorded at ``fps``, or slower so that the recording holds at most `MAX_REPLAY_FRAMES` frames.
+    """
+    fps = min(fps, MAX_REPLAY_FRAMES / max(reference.duration_s, 1e-9))
     built = build_drake_scene(scene, visual=True)
     meshcat = Meshcat()
     visualizer = MeshcatVisualizer.AddToBuilder(

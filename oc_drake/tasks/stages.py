@@ -1,0 +1,172 @@
+"""The stage machine: which stage of a `Task` to work on, stage completion, and whole-task plans.
+
+Completion is defined here, in one place, and in ``docs/tasks.md``:
+
+- carry-box, relocate-ball: the object's centre within the target's radius in x, y, resting on
+  its support (its bottom within 3 cm of the support's top, the floor's being 0), and, when the
+  target has a yaw, its heading within 15 degrees of it (a box's heading modulo 90 degrees).
+- push-suitcase, slide-box, kick-ball: the object's centre within the target's radius in x, y.
+
+A task succeeds when every stage is complete at once. `TaskPlanner.current_stage` is the first
+stage that is not complete: after an earlier object was displaced (protocol III of the paper),
+that earlier stage is worked on again before the later ones.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from oc_drake.models.scene import SceneSpec
+from oc_drake.planning.cfgen import CfGen, CfGenConfig, Goal
+from oc_drake.reference import Reference, reference_from_arrays
+from oc_drake.spatial import quat_to_rotation, yaw_of_rotation
+from oc_drake.state import ObjectStates, RobotState
+from oc_drake.tasks.task import Stage, Task
+
+REST_TOLERANCE_M = 0.03
+"""How far above its support's top a placed object's bottom may be, m."""
+YAW_TOLERANCE_RAD = math.radians(15)
+"""Heading tolerance of a pose target with a yaw, rad."""
+
+
+def stage_goal(stage: Stage) -> Goal:
+    """The CF-Gen goal of ``stage``."""
+    return Goal(stage.skill, stage.object, np.asarray(stage.target.position_xy, dtype=float), stage.target.yaw, stage.support)
+
+
+def support_top(scene: SceneSpec, stage: Stage, objects: ObjectStates) -> float:
+    """Height of the top of the stage's support now (0 for the floor), m."""
+    if stage.support is None:
+        return 0.0
+    spec = scene.object(stage.support)
+    z = float(objects.pose(stage.support)[2]) if spec.movable else float(spec.pose.position[2])
+    return z + float(spec.half_extents[2])
+
+
+def stage_complete(scene: SceneSpec, stage: Stage, objects: ObjectStates) -> bool:
+    """Whether ``stage``'s object is at its target now (see the module docstring)."""
+    pose = objects.pose(stage.object)
+    if float(np.linalg.norm(pose[:2] - np.asarray(stage.target.position_xy))) > stage.target.radius:
+        return False
+    if stage.skill in ("carry-box", "relocate-ball"):
+        spec = scene.object(stage.object)
+        bottom = float(pose[2]) - float(spec.half_extents[2])
+        if abs(bottom - support_top(scene, stage, objects)) > REST_TOLERANCE_M:
+            return False
+        if stage.target.yaw is not None:
+            yaw = float(yaw_of_rotation(quat_to_rotation(pose[3:])))
+            period = math.pi / 2 if spec.kind == "box" else 2 * math.pi
+            error = (yaw - stage.target.yaw + period / 2) % period - period / 2
+            if abs(error) > YAW_TOLERANCE_RAD:
+                return False
+    return True
+
+
+@dataclass(frozen=True)
+class TaskPlan:
+    """A whole task planned kinematically, stage after stage.
+
+    Attributes:
+        reference: the concatenated reference (object poses for every object of the task).
+        stage_starts: the first frame of each stage.
+    """
+
+    reference: Reference
+    stage_starts: tuple[int, ...]
+
+
+class TaskPlanner:
+    """CF-Gen for a whole `Task`: the current stage, its plan, and the whole task in one reference.
+
+    Args:
+        scene: the scene.
+        task: the task.
+        config: CF-Gen's switches.
+    """
+
+    def __init__(self, scene: SceneSpec, task: Task, config: CfGenConfig | None = None) -> None:
+        self.scene = scene
+        self.task = task
+        self.cfgen = CfGen(scene, config)
+        self.object_names = tuple(dict.fromkeys(s.object for s in task.stages))
+
+    def superseded(self, index: int, reached: int) -> bool:
+        """Whether stage ``index`` no longer counts: a later stage already started moves its object on.
+
+        (relocate-kick carries the ball to the mark, then kicks it away from the mark.)
+        """
+        later = self.task.stages[index + 1 : reached + 1]
+        return any(s.object == self.task.stages[index].object for s in later)
+
+    def current_stage(self, objects: ObjectStates, reached: int = 0) -> int | None:
+        """The first stage that counts and is not complete, or ``None`` when the task is done.
+
+        ``reached`` is the furthest stage started so far (the stage machine's memory).
+        """
+        for i, stage in enumerate(self.task.stages):
+            if self.superseded(i, reached):
+                continue
+            if not stage_complete(self.scene, stage, objects):
+                return i
+        return None
+
+    def success(self, objects: ObjectStates) -> bool:
+        """Whether the task is done: every stage that counts at the end is complete."""
+        return self.current_stage(objects, reached=len(self.task.stages) - 1) is None
+
+    def plan_stage(self, index: int, robot: RobotState, objects: ObjectStates, *, replan: bool = False) -> Reference:
+        """The reference of stage ``index`` from the current state, its object poses for every task object."""
+        goal = stage_goal(self.task.stages[index])
+        planner = self.cfgen.replan if replan else self.cfgen.plan
+        ref = planner(robot, objects, goal, stage=index)
+        return self._expand(ref, objects)
+
+    def _expand(self, ref: Reference, objects: ObjectStates) -> Reference:
+        """``ref`` with poses for every task object: the active one as planned, the others where they are."""
+        poses = np.repeat(np.stack([objects.pose(n) for n in self.object_names])[None], ref.num_frames, axis=0)
+        for i, name in enumerate(ref.object_names):
+            poses[:, self.object_names.index(name)] = ref.object_poses[:, i]
+        return reference_from_arrays(
+            pelvis_position=ref.pelvis_position,
+            pelvis_quaternion=ref.pelvis_quaternion,
+            joint_positions=ref.joint_positions,
+            contacts=ref.contacts,
+            object_poses=poses,
+            object_names=self.object_names,
+            phase=ref.phase,
+            phase_names=ref.phase_names,
+            stage=ref.stage,
+        )
+
+    def plan_all(self, robot: RobotState, objects: ObjectStates) -> TaskPlan:
+        """Every stage planned in turn, each from where the previous one leaves robot and objects."""
+        pieces: list[Reference] = []
+        starts: list[int] = []
+        frames = 0
+        for index in range(len(self.task.stages)):
+            ref = self.plan_stage(index, robot, objects)
+            starts.append(max(0, frames - 1) if pieces else 0)
+            pieces.append(ref)
+            frames += ref.num_frames - (1 if len(pieces) > 1 else 0)
+            last = ref.keyframe(ref.num_frames - 1)
+            robot = RobotState.standing(last.joint_positions, last.pelvis_position, last.pelvis_quaternion)
+            poses = objects.poses.copy()
+            for i, name in enumerate(self.object_names):
+                poses[objects.names.index(name)] = last.object_poses[i]
+            objects = ObjectStates(objects.names, poses, objects.velocities)
+        whole = pieces[0]
+        for piece in pieces[1:]:
+            whole = whole.concatenate(piece)
+        return TaskPlan(whole, tuple(starts))
+
+
+def predicted_objects(plan: TaskPlan, objects: ObjectStates, frame: int = -1) -> ObjectStates:
+    """The object states the plan predicts at ``frame`` (at rest)."""
+    ref = plan.reference
+    poses = objects.poses.copy()
+    for i, name in enumerate(ref.object_names):
+        poses[objects.names.index(name)] = ref.object_poses[frame, i]
+    return ObjectStates(objects.names, poses, np.zeros_like(objects.velocities))

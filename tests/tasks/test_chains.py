@@ -1,0 +1,87 @@
+"""Chaining tasks and the stage machine."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from oc_drake.planning.cfgen import object_states_from_scene, robot_state_from_scene
+from oc_drake.state import ObjectStates
+from oc_drake.tasks.chains import CHAIN_TASKS, chain_scenario
+from oc_drake.tasks.stages import TaskPlanner, predicted_objects, stage_complete
+
+SCENES = 20
+
+
+@pytest.mark.parametrize("name", CHAIN_TASKS)
+def test_each_chaining_task_plans_from_random_scenes(name):
+    for seed in range(SCENES):
+        scene, task = chain_scenario(name, seed)
+        planner = TaskPlanner(scene, task)
+        objects = object_states_from_scene(scene)
+        plan = planner.plan_all(robot_state_from_scene(scene), objects)
+        ref = plan.reference
+        # Stage labels run 0, 1, ... in order and each stage starts where the previous one ended.
+        assert list(dict.fromkeys(ref.stage.tolist())) == list(range(len(task.stages))), f"seed {seed}"
+        assert list(plan.stage_starts) == sorted(plan.stage_starts)
+        final = predicted_objects(plan, objects)
+        assert planner.success(final), (
+            f"{name} seed {seed}: stage {planner.current_stage(final, len(task.stages) - 1)} incomplete"
+        )
+        assert not planner.success(objects)
+
+
+def _with_pose(objects: ObjectStates, name: str, pose: np.ndarray) -> ObjectStates:
+    poses = objects.poses.copy()
+    poses[objects.names.index(name)] = pose
+    return ObjectStates(objects.names, poses, objects.velocities)
+
+
+def test_stage_machine_advances_and_goes_back_for_a_displaced_object():
+    scene, task = chain_scenario("stack-boxes", 1)
+    planner = TaskPlanner(scene, task)
+    objects = object_states_from_scene(scene)
+    assert planner.current_stage(objects) == 0
+    plan = planner.plan_all(robot_state_from_scene(scene), objects)
+    after_first = predicted_objects(plan, objects, plan.stage_starts[1])
+    assert stage_complete(scene, task.stages[0], after_first)
+    assert planner.current_stage(after_first, reached=1) == 1
+    done = predicted_objects(plan, objects)
+    assert planner.current_stage(done, reached=2) is None
+    # Protocol III: the bottom box knocked away after the others were placed: back to stage 0.
+    knocked = _with_pose(done, "box0", done.pose("box0") + np.array([0.6, 0.3, 0.0, 0, 0, 0, 0]))
+    assert planner.current_stage(knocked, reached=2) == 0
+    # A box placed but off its support (box1 fell next to the stack) is not complete.
+    fallen = done.pose("box1").copy()
+    fallen[2] = 0.125
+    assert not stage_complete(scene, task.stages[1], _with_pose(done, "box1", fallen))
+
+
+def test_a_superseded_stage_does_not_call_the_robot_back():
+    """relocate-kick: once the kick started, the ball leaving the penalty mark is the point."""
+    scene, task = chain_scenario("relocate-kick", 2)
+    planner = TaskPlanner(scene, task)
+    objects = object_states_from_scene(scene)
+    plan = planner.plan_all(robot_state_from_scene(scene), objects)
+    kicked = predicted_objects(plan, objects)
+    assert planner.current_stage(kicked, reached=0) == 0  # before the kick stage, the mark is the goal
+    assert planner.current_stage(kicked, reached=1) is None
+    assert planner.success(kicked)
+
+
+def test_replanning_the_current_stage_from_a_displaced_object_reaches_it():
+    scene, task = chain_scenario("push-stack", 3)
+    planner = TaskPlanner(scene, task)
+    objects = object_states_from_scene(scene)
+    plan = planner.plan_all(robot_state_from_scene(scene), objects)
+    k = plan.stage_starts[1]
+    ref = plan.reference
+    from oc_drake.state import RobotState
+
+    robot = RobotState.standing(ref.joint_positions[k], ref.pelvis_position[k], ref.pelvis_quaternion[k])
+    state = predicted_objects(plan, objects, k)
+    moved = _with_pose(state, "small_box", state.pose("small_box") + np.array([0.15, -0.1, 0, 0, 0, 0, 0]))
+    new = planner.plan_stage(1, robot, moved, replan=True)
+    np.testing.assert_allclose(new.pelvis_position[0], robot.base_position, atol=1e-9)
+    assert np.all(new.stage == 1)
+    assert planner.success(_with_pose(moved, "small_box", new.object_poses[-1, new.object_names.index("small_box")]))
