@@ -165,3 +165,19 @@ def test_plan_bad_input_is_one_line_exit_2(tmp_path, args, expected):
     r = _run("plan", *args, "--out", str(tmp_path / "o"))
     assert r.returncode == 2, r.stderr
     assert r.stderr.startswith(expected) and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
+
+
+def test_plan_stack_boxes_ends_with_the_three_boxes_stacked(tmp_path):
+    import numpy as np
+
+    r = _run("plan", "--task", "stack-boxes", "--seed", "3", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    data = np.load(tmp_path / "plan.npz")
+    names = [str(n) for n in data["object_names"]]
+    final = data["object_poses"][-1]
+    xy = final[:, :2]
+    assert np.abs(xy - xy[0]).max() < 0.1  # one stack
+    z = [final[names.index(f"box{i}"), 2] for i in range(3)]
+    np.testing.assert_allclose(np.diff(z), 0.25, atol=0.01)  # 0.25 m boxes on top of each other, in order
+    assert json.loads((tmp_path / "plan.json").read_text())["predicted_success"] is True
+    assert (tmp_path / "replay.html").stat().st_size > 100_000
