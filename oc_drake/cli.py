@@ -88,6 +88,22 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--out", type=Path, required=True, help="output folder")
     plan.add_argument("--no-replay", action="store_true", help="skip replay.html")
 
+    layout = sub.add_parser(
+        "layout",
+        help="write the plan JSON a VLM would for a concept layout (a heart, a word)",
+        description=(
+            "Generate target poses for a concept layout and write them as a plan JSON in the paper's schema "
+            "(docs/vlm.md). Objects are the boxes of --scene, or --objects N boxes scattered in a new scene "
+            "(written next to the plan as scene.yaml). Plan it with: oc-drake plan --plan-file F.json --scene S.yaml."
+        ),
+    )
+    layout.add_argument("kind", choices=["heart", "word"], help="heart: a heart contour; word: block letters of --word")
+    layout.add_argument("--objects", type=_positive_int, help="number of boxes (default: every box of --scene, or 6)")
+    layout.add_argument("--word", help="the word to spell (word layouts)")
+    layout.add_argument("--scene", type=Path, help="a scene YAML file whose boxes to arrange")
+    layout.add_argument("--seed", type=int, default=0, help="seed of the generated scene (without --scene)")
+    layout.add_argument("--out", type=Path, default=Path("plan.json"), help="the plan JSON to write (default plan.json)")
+
     bench = sub.add_parser(
         "bench",
         help="run a benchmark (figures with a same-run baseline and their ratio)",
@@ -247,6 +263,38 @@ def _write_plan(args: argparse.Namespace, scene, reference, name: str, extra: di
     return 0
 
 
+def _layout(args: argparse.Namespace) -> int:
+    import json
+
+    from oc_drake.errors import InvalidSceneError
+    from oc_drake.models.scene import load_scene
+    from oc_drake.runs import write_scene
+    from oc_drake.tasks.layouts import layout_plan, layout_scene
+
+    if args.kind == "word" and not args.word:
+        raise InvalidSceneError("--word", "a word layout needs --word")
+    if args.kind == "heart" and args.word:
+        raise InvalidSceneError("--word", "goes with the word layout")
+    if args.scene is not None:
+        scene = load_scene(args.scene)
+        n = args.objects
+    else:
+        count = args.objects or (len(args.word.replace(" ", "")) * 2 if args.word else 6)
+        scene = layout_scene(count, seed=args.seed)
+        n = None
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        write_scene(args.out.parent / "scene.yaml", scene)
+    try:
+        plan = layout_plan(args.kind, scene, n=n, word=args.word)
+    except ValueError as e:
+        raise InvalidSceneError(f"layout {args.kind}", str(e)) from None
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(plan, indent=2) + "\n")
+    where = "" if args.scene is not None else f" (scene: {args.out.parent / 'scene.yaml'})"
+    print(f"wrote {args.out}: {len(plan['subgoals'])} targets{where}")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``oc-drake``; returns the exit code."""
     args = build_parser().parse_args(argv)
@@ -257,6 +305,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _bench(args)
         if args.command == "plan":
             return _plan(args)
+        if args.command == "layout":
+            return _layout(args)
     except OcDrakeError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -181,3 +181,76 @@ def test_plan_stack_boxes_ends_with_the_three_boxes_stacked(tmp_path):
     np.testing.assert_allclose(np.diff(z), 0.25, atol=0.01)  # 0.25 m boxes on top of each other, in order
     assert json.loads((tmp_path / "plan.json").read_text())["predicted_success"] is True
     assert (tmp_path / "replay.html").stat().st_size > 100_000
+
+
+def test_layout_heart_then_plan_the_file(tmp_path):
+    r = _run("layout", "heart", "--objects", "4", "--out", str(tmp_path / "heart.json"))
+    assert r.returncode == 0, r.stderr
+    plan = json.loads((tmp_path / "heart.json").read_text())
+    assert plan["task_type"] == "spatial_rearrangement" and len(plan["subgoals"]) == 4
+    assert {g["skill"] for g in plan["subgoals"]} == {"pick_place"}
+    r = _run(
+        "plan",
+        "--plan-file",
+        str(tmp_path / "heart.json"),
+        "--scene",
+        str(tmp_path / "scene.yaml"),
+        "--out",
+        str(tmp_path / "out"),
+        "--no-replay",
+    )
+    assert r.returncode == 0, r.stderr
+    result = json.loads((tmp_path / "out" / "plan.json").read_text())
+    assert result["predicted_success"] is True and len(result["stages"]) == 4
+
+
+def test_layout_word_writes_a_valid_plan(tmp_path):
+    from oc_drake.models.scene import load_scene
+    from oc_drake.tasks.plan_json import load_plan_file
+
+    r = _run("layout", "word", "--word", "OC", "--out", str(tmp_path / "word.json"))
+    assert r.returncode == 0, r.stderr
+    task = load_plan_file(tmp_path / "word.json", load_scene(tmp_path / "scene.yaml"))
+    assert len(task.stages) >= 2 and {s.target.semantic_label for s in task.stages} >= {"letter O", "letter C"}
+
+
+@pytest.mark.parametrize(
+    ("plan", "expected"),
+    [
+        ({"task_type": "object_transfer", "subgoals": []}, "error: subgoals: "),
+        (
+            {
+                "task_type": "object_transfer",
+                "subgoals": [{"object_id": "crate", "skill": "pick_place", "target": {"type": "pose", "position_xy": [1, 1]}}],
+            },
+            "error: subgoals[0].object_id: ",
+        ),
+        (
+            {
+                "task_type": "object_transfer",
+                "subgoals": [{"object_id": "box", "skill": "pick_place", "target": {"type": "pose", "position_xy": [1, "a"]}}],
+            },
+            "error: subgoals[0].target.position_xy[1]: ",
+        ),
+        (
+            {
+                "task_type": "object_transfer",
+                "subgoals": [{"object_id": "box", "skill": "juggle", "target": {"type": "pose", "position_xy": [1, 1]}}],
+            },
+            "error: subgoals[0].skill: ",
+        ),
+    ],
+)
+def test_plan_file_errors_are_one_line_exit_2(tmp_path, plan, expected):
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps(plan))
+    r = _run("plan", "--plan-file", str(path), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and r.stderr.startswith(expected) and r.stderr.count("\n") == 1, r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_plan_file_that_is_not_json(tmp_path):
+    path = tmp_path / "plan.json"
+    path.write_text("{not json")
+    r = _run("plan", "--plan-file", str(path), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and r.stderr.startswith("error: plan: not valid JSON at line 1"), r.stderr

@@ -44,8 +44,8 @@ def chain_scenario(name: str, seed: int) -> tuple[SceneSpec, Task]:
     def spot(distance: tuple[float, float], lateral: tuple[float, float]) -> np.ndarray:
         return ahead * rng.uniform(*distance) + left * rng.uniform(*lateral)
 
-    pose = lambda xy: Target("pose", np.asarray(xy, dtype=float), None, DEFAULT_POSE_TOLERANCE)  # noqa: E731
-    region = lambda xy, r=DEFAULT_REGION_RADIUS: Target("region", np.asarray(xy, dtype=float), None, r)  # noqa: E731
+    pose = lambda xy: Target("pose", (float(xy[0]), float(xy[1])), None, DEFAULT_POSE_TOLERANCE)  # noqa: E731
+    region = lambda xy, r=DEFAULT_REGION_RADIUS: Target("region", (float(xy[0]), float(xy[1])), None, r)  # noqa: E731
     objects: list[dict] = []
     stages: list[Stage] = []
     if name == "stack-boxes":

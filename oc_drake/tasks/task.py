@@ -43,11 +43,15 @@ class Target:
     """
 
     type: str
-    position_xy: FloatArray
+    position_xy: tuple[float, float]
     yaw: float | None = None
     radius: float = DEFAULT_POSE_TOLERANCE
     semantic_label: str | None = None
     matching_constraint: str | None = None
+
+    def __post_init__(self) -> None:
+        # A tuple, not an array: targets (and so tasks) compare with ==.
+        object.__setattr__(self, "position_xy", tuple(float(v) for v in np.asarray(self.position_xy, dtype=float)))
 
 
 @dataclass(frozen=True)
