@@ -1,4 +1,4 @@
-"""`CfGenSystem`: CF-Gen in the diagram, the plan and its bookkeeping in abstract state."""
+"""`CfGenSystem`: CF-Gen in the diagram, with the task's stage machine; plan and stage in abstract state."""
 
 from __future__ import annotations
 
@@ -10,10 +10,11 @@ from pydrake.systems.framework import Context, EventStatus, LeafSystem, State
 
 from oc_drake.monitor import object_deviation
 from oc_drake.plan import Plan
-from oc_drake.planning.cfgen import CfGen, Goal
+from oc_drake.reference import Keyframe, hold_reference
 from oc_drake.state import ObjectStates, RobotSnapshot
 from oc_drake.systems.contact_flow_sampler import control_tick
 from oc_drake.systems.values import expect
+from oc_drake.tasks.stages import TaskPlanner
 from oc_drake.timing import CONTROL_PERIOD_S
 
 PHASE_CHECK_DEVIATION = 0.05
@@ -25,18 +26,27 @@ class CfGenStatus:
     """CF-Gen's bookkeeping (abstract state).
 
     Attributes:
-        replans: how many times the plan was replaced after the first.
+        stage: the stage being worked on, or -1 when the task is done.
+        reached: the furthest stage started so far (the stage machine's memory).
+        replans: how many times a plan was replaced for a failure (not for a completed stage).
         last_phase: the phase label at the previous tick.
-        events: (tick, text) of every plan and replan, for logs.
+        events: (tick, text) of every plan, stage change and replan, for logs.
     """
 
+    stage: int = 0
+    reached: int = 0
     replans: int = 0
     last_phase: str = ""
     events: tuple[tuple[int, str], ...] = ()
 
+    @property
+    def done(self) -> bool:
+        """Whether the task is complete."""
+        return self.stage < 0
+
 
 class CfGenSystem(LeafSystem):
-    """Plans at start, then replans on a monitor request or when a phase ends with the object off-plan.
+    """Plans the task stage by stage; replans on a monitor request or an off-plan phase end.
 
     .. pydrake_system::
 
@@ -50,18 +60,22 @@ class CfGenSystem(LeafSystem):
 
     ``robot`` is a `RobotSnapshot`, ``objects`` an `ObjectStates`, ``replan_request`` (1) the
     monitor's request (> 0.5 requests). ``plan`` is the current `Plan`, held in abstract state:
-    the first plan is made by an initialization event, later ones by a 50 Hz unrestricted update,
-    so a new plan reaches the sampler at the next tick (no direct feedthrough).
+    the first plan is made by an initialization event, later ones by a 50 Hz unrestricted
+    update, so a new plan reaches the sampler at the next tick (no direct feedthrough).
+
+    The stage machine (`TaskPlanner.current_stage`): when the plan's last frame is reached, or
+    the current stage's object reaches its target, the next stage that is not complete is
+    planned; a stage whose placed object was displaced is planned again. A monitor request, or a
+    phase that ends with the object more than 5 cm off its prediction, replans the current
+    stage from the current state.
 
     Args:
-        planner: the CF-Gen core for the scene.
-        goal: the goal to achieve.
+        planner: the task planner (CF-Gen for the scene and the task).
     """
 
-    def __init__(self, *, planner: CfGen, goal: Goal) -> None:
+    def __init__(self, *, planner: TaskPlanner) -> None:
         super().__init__()
         self._planner = planner
-        self._goal = goal
         self.robot_input = self.DeclareAbstractInputPort("robot", AbstractValue.Make(None))
         self.objects_input = self.DeclareAbstractInputPort("objects", AbstractValue.Make(None))
         self.replan_request_input = self.DeclareVectorInputPort("replan_request", 1)
@@ -80,37 +94,78 @@ class CfGenSystem(LeafSystem):
         objects = expect(self.objects_input.Eval(context), ObjectStates, "objects")
         return robot, objects
 
+    def _set(self, state: State, plan: Plan | None, status: CfGenStatus) -> None:
+        if plan is not None:
+            state.get_mutable_abstract_state(int(self._plan_index)).set_value(plan)
+        state.get_mutable_abstract_state(int(self._status_index)).set_value(status)
+
+    def _start_stage(
+        self, tick: int, robot: RobotSnapshot, objects: ObjectStates, status: CfGenStatus, reason: str, *, replan: bool
+    ) -> tuple[Plan | None, CfGenStatus]:
+        stage = self._planner.current_stage(objects, status.reached)
+        if stage is None:
+            # Done: hold where the robot stands (the sampler always has a plan to read).
+            state = robot.state
+            names = self._planner.object_names
+            hold = hold_reference(
+                Keyframe(
+                    state.base_position, state.base_quaternion, state.joint_positions, np.array([objects.pose(n) for n in names])
+                ),
+                1,
+                object_names=names,
+            )
+            return Plan(hold, tick), replace(status, stage=-1, events=status.events + ((tick, "task complete"),))
+        reference = self._planner.plan_stage(stage, robot.state, objects, replan=replan)
+        status = CfGenStatus(
+            stage=stage,
+            reached=max(status.reached, stage),
+            replans=status.replans + (1 if replan else 0),
+            last_phase=reference.phase_name(0),
+            events=status.events
+            + (
+                (
+                    tick,
+                    f"{reason}: stage {stage} ({self._planner.task.stages[stage].skill} {self._planner.task.stages[stage].object})",
+                ),
+            ),
+        )
+        return Plan(reference, tick), status
+
     def _Initialize(self, context: Context, state: State) -> EventStatus:
         robot, objects = self._inputs(context)
-        tick = control_tick(context.get_time())
-        reference = self._planner.plan(robot.state, objects, self._goal)
-        state.get_mutable_abstract_state(int(self._plan_index)).set_value(Plan(reference, tick))
-        status = CfGenStatus(0, reference.phase_name(0), ((tick, "plan"),))
-        state.get_mutable_abstract_state(int(self._status_index)).set_value(status)
+        plan, status = self._start_stage(control_tick(context.get_time()), robot, objects, CfGenStatus(), "plan", replan=False)
+        self._set(state, plan, status)
         return EventStatus.Succeeded()
 
     def _Update(self, context: Context, state: State) -> EventStatus:
         plan = context.get_abstract_state(int(self._plan_index)).get_value()
+        status: CfGenStatus = context.get_abstract_state(int(self._status_index)).get_value()
         if plan is None:
             return self._Initialize(context, state)
-        status: CfGenStatus = context.get_abstract_state(int(self._status_index)).get_value()
         robot, objects = self._inputs(context)
         tick = control_tick(context.get_time())
         frame = plan.frame(tick)
-        phase = plan.reference.phase_name(frame)
-        reason = None
-        if self.replan_request_input.Eval(context)[0] > 0.5 and tick > plan.start_tick:
-            reason = "replan: monitor request"
-        elif phase != status.last_phase and 0 < frame < plan.reference.num_frames:
-            predicted = plan.reference.object_poses[min(frame, plan.reference.num_frames - 1)]
-            observed = np.array([objects.pose(n) for n in plan.reference.object_names])
+        ref = plan.reference
+        if status.done:
+            stage = self._planner.current_stage(objects, status.reached)
+            if stage is not None:  # something was knocked over after the task ended
+                undone, status = self._start_stage(tick, robot, objects, status, "replan: task undone", replan=True)
+                self._set(state, undone, status)
+            return EventStatus.Succeeded()
+        phase = ref.phase_name(frame)
+        new: Plan | None = None
+        if frame >= ref.num_frames - 1:
+            new, status = self._start_stage(tick, robot, objects, status, "next", replan=False)
+        elif self.replan_request_input.Eval(context)[0] > 0.5 and tick > plan.start_tick:
+            new, status = self._start_stage(tick, robot, objects, status, "replan: monitor request", replan=True)
+        elif phase != status.last_phase and frame > 0:
+            predicted = ref.object_poses[frame]
+            observed = np.array([objects.pose(n) for n in ref.object_names])
             if len(observed) and float(np.max(object_deviation(observed, predicted, 0.25))) > PHASE_CHECK_DEVIATION:
-                reason = f"replan: object off-plan at the end of {status.last_phase}"
-        if reason is not None:
-            reference = self._planner.replan(robot.state, objects, self._goal)
-            state.get_mutable_abstract_state(int(self._plan_index)).set_value(Plan(reference, tick))
-            status = CfGenStatus(status.replans + 1, reference.phase_name(0), status.events + ((tick, reason),))
-        else:
-            status = replace(status, last_phase=phase)
-        state.get_mutable_abstract_state(int(self._status_index)).set_value(status)
+                new, status = self._start_stage(
+                    tick, robot, objects, status, f"replan: object off-plan after {status.last_phase}", replan=True
+                )
+            else:
+                status = replace(status, last_phase=phase)
+        self._set(state, new, status)
         return EventStatus.Succeeded()

@@ -11,25 +11,29 @@ from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 
 from oc_drake.observation import body_poses_from_state
 from oc_drake.plan import Plan
-from oc_drake.planning.cfgen import CfGen, object_states_from_scene, robot_state_from_scene
+from oc_drake.planning.cfgen import object_states_from_scene, robot_state_from_scene
 from oc_drake.planning.scenarios import random_scenario
-from oc_drake.state import RobotSnapshot
+from oc_drake.state import ObjectStates, RobotSnapshot
 from oc_drake.systems.cf_gen import CfGenSystem
+from oc_drake.tasks.chains import chain_scenario
+from oc_drake.tasks.stages import TaskPlanner, predicted_objects
+from oc_drake.tasks.task import Stage, Target, Task
 
 
 @pytest.fixture(scope="module")
 def scenario():
     scene, goal = random_scenario("carry-box", 5)
-    return scene, goal, CfGen(scene)
+    task = Task("carry", "object_transfer", (Stage(goal.object, goal.skill, Target("pose", goal.position)),))
+    return scene, goal, TaskPlanner(scene, task)
 
 
-def _diagram(scenario, request: float):
+def _diagram(scenario, request: float, objects_value: ObjectStates | None = None):
     scene, goal, planner = scenario
     robot = robot_state_from_scene(scene)
     b = DiagramBuilder()
-    cf = b.AddSystem(CfGenSystem(planner=planner, goal=goal))
+    cf = b.AddSystem(CfGenSystem(planner=planner))
     snapshot = b.AddSystem(ConstantValueSource(AbstractValue.Make(RobotSnapshot(robot, body_poses_from_state(robot)))))
-    objects = b.AddSystem(ConstantValueSource(AbstractValue.Make(object_states_from_scene(scene))))
+    objects = b.AddSystem(ConstantValueSource(AbstractValue.Make(objects_value or object_states_from_scene(scene))))
     req = b.AddSystem(ConstantVectorSource(np.array([request])))
     b.Connect(snapshot.get_output_port(), cf.robot_input)
     b.Connect(objects.get_output_port(), cf.objects_input)
@@ -39,7 +43,7 @@ def _diagram(scenario, request: float):
 
 def test_port_contract(scenario):
     scene, goal, planner = scenario
-    cf = CfGenSystem(planner=planner, goal=goal)
+    cf = CfGenSystem(planner=planner)
     assert [cf.get_input_port(i).get_name() for i in range(cf.num_input_ports())] == ["robot", "objects", "replan_request"]
     assert [cf.get_output_port(i).get_name() for i in range(cf.num_output_ports())] == ["plan"]
     assert not cf.HasAnyDirectFeedthrough()
@@ -57,7 +61,7 @@ def test_first_plan_at_initialization_and_no_replan_without_cause(scenario):
     later = cf.plan_output.Eval(ctx)  # the robot is where the plan says: no replan
     assert later.start_tick == 0
     np.testing.assert_array_equal(later.reference.joint_positions, plan.reference.joint_positions)
-    assert cf.status(ctx).replans == 0 and cf.status(ctx).events == ((0, "plan"),)
+    assert cf.status(ctx).replans == 0 and cf.status(ctx).events == ((0, "plan: stage 0 (carry-box box)"),)
 
 
 def test_monitor_request_replans_from_the_current_tick(scenario):
@@ -69,7 +73,7 @@ def test_monitor_request_replans_from_the_current_tick(scenario):
     plan = cf.plan_output.Eval(ctx)
     assert plan.start_tick == 1
     status = cf.status(ctx)
-    assert status.replans == 1 and status.events[-1] == (1, "replan: monitor request")
+    assert status.replans == 1 and status.events[-1] == (1, "replan: monitor request: stage 0 (carry-box box)")
 
 
 def test_reset_from_a_cloned_context_repeats_the_run(scenario):
@@ -91,8 +95,31 @@ def test_reset_from_a_cloned_context_repeats_the_run(scenario):
 def test_plan_is_shared_not_copied_by_drake_state(scenario):
     """Drake deep-copies abstract values; a Plan (read-only arrays) is shared instead of copied every tick."""
     scene, goal, planner = scenario
-    ref = planner.plan(robot_state_from_scene(scene), object_states_from_scene(scene), goal)
+    ref = planner.cfgen.plan(robot_state_from_scene(scene), object_states_from_scene(scene), goal)
     plan = Plan(ref, 0)
     assert AbstractValue.Make(plan).Clone().get_value() is plan
     with pytest.raises(ValueError, match="read-only"):
         plan.reference.joint_positions[0, 0] = 1.0
+
+
+def test_stage_machine_skips_completed_stages_and_finishes():
+    """With the first box already at the goal, the machine starts at stage 1; with all done, it reports done."""
+    scene, task = chain_scenario("stack-boxes", 1)
+    planner = TaskPlanner(scene, task)
+    objects = object_states_from_scene(scene)
+    plan = planner.plan_all(robot_state_from_scene(scene), objects)
+    after_first = predicted_objects(plan, objects, plan.stage_starts[1])
+    goal = task.stages[0]
+    diagram, cf = _diagram((scene, goal, planner), 0.0, after_first)
+    sim = Simulator(diagram)
+    sim.Initialize()
+    ctx = cf.GetMyContextFromRoot(sim.get_context())
+    assert cf.status(ctx).stage == 1 and cf.plan_output.Eval(ctx).reference.stage[0] == 1
+    diagram, cf = _diagram((scene, goal, planner), 0.0, predicted_objects(plan, objects))
+    sim = Simulator(diagram)
+    sim.Initialize()
+    ctx = cf.GetMyContextFromRoot(sim.get_context())
+    assert cf.status(ctx).done and cf.status(ctx).events[-1][1] == "task complete"
+    assert cf.plan_output.Eval(ctx).reference.phase_names == ("hold",)
+    sim.AdvanceTo(0.1)
+    assert [e[1] for e in cf.status(ctx).events].count("task complete") == 1
