@@ -10,10 +10,35 @@ import numpy as np
 
 from oc_drake.models.scene import SceneSpec, scene_from_dict
 from oc_drake.planning.cfgen import SKILLS, Goal
+from oc_drake.spatial import yaw_quaternion
 
 
-def _yaw_quat(yaw: float) -> list[float]:
-    return [float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2))]
+def pose_dict(xy: np.ndarray, z: float, yaw: float = 0.0) -> dict:
+    """A scene-file pose: the object centre at (x, y, z), turned by ``yaw`` about z."""
+    return {"position": [float(xy[0]), float(xy[1]), float(z)], "quaternion": [float(v) for v in yaw_quaternion(yaw)]}
+
+
+def box_object(  # type: ignore[no-untyped-def]
+    name: str,
+    xy: np.ndarray,
+    size: list[float],
+    yaw: float,
+    *,
+    mass: float = 2.0,
+    kind: str = "box",
+    color=None,
+    base: float = 0.0,
+) -> dict:
+    """A scene-file entry for a box-shaped object (box, suitcase) standing on the floor, or on a support ``base`` m high."""
+    d = {"name": name, "kind": kind, "size": size, "mass": mass, "pose": pose_dict(xy, base + size[2] / 2, yaw)}
+    if color is not None:
+        d["color"] = color
+    return d
+
+
+def ball_object(name: str, xy: np.ndarray, radius: float, *, mass: float) -> dict:
+    """A scene-file entry for a ball resting on the floor."""
+    return {"name": name, "kind": "ball", "size": [radius], "mass": mass, "pose": pose_dict(xy, radius)}
 
 
 def random_scenario(skill: str, seed: int) -> tuple[SceneSpec, Goal]:
@@ -37,58 +62,27 @@ def random_scenario(skill: str, seed: int) -> tuple[SceneSpec, Goal]:
         if rng.random() < 0.4:
             base = float(rng.uniform(0.3, 0.8))
             objects.append(
-                {
-                    "name": "table",
-                    "kind": "table",
-                    "size": [0.7, 0.7, base],
-                    "pose": {"position": [*obj_xy, base / 2], "quaternion": _yaw_quat(obj_yaw)},
-                }
+                {"name": "table", "kind": "table", "size": [0.7, 0.7, base], "pose": pose_dict(obj_xy, base / 2, obj_yaw)}
             )
-        objects.append(
-            {
-                "name": "box",
-                "kind": "box",
-                "size": size,
-                "mass": 2.0,
-                "pose": {"position": [*obj_xy, base + size[2] / 2], "quaternion": _yaw_quat(obj_yaw)},
-            }
-        )
+        objects.append(box_object("box", obj_xy, size, obj_yaw, base=base))
         name = "box"
         goal_xy = obj_xy + float(rng.uniform(1.0, 2.0)) * _dir(rng, heading)
     elif skill == "relocate-ball":
-        r = float(rng.uniform(0.14, 0.18))
-        objects.append({"name": "ball", "kind": "ball", "size": [r], "mass": 0.5, "pose": {"position": [*obj_xy, r]}})
+        objects.append(ball_object("ball", obj_xy, float(rng.uniform(0.14, 0.18)), mass=0.5))
         name = "ball"
         goal_xy = obj_xy + float(rng.uniform(1.0, 2.0)) * _dir(rng, heading)
     elif skill == "push-suitcase":
         size = [float(rng.uniform(0.25, 0.4)), float(rng.uniform(0.4, 0.55)), float(rng.uniform(0.6, 0.75))]
-        objects.append(
-            {
-                "name": "suitcase",
-                "kind": "suitcase",
-                "size": size,
-                "mass": 6.0,
-                "pose": {"position": [*obj_xy, size[2] / 2], "quaternion": _yaw_quat(obj_yaw)},
-            }
-        )
+        objects.append(box_object("suitcase", obj_xy, size, obj_yaw, mass=6.0, kind="suitcase"))
         name = "suitcase"
         goal_xy = obj_xy + float(rng.uniform(0.8, 1.8)) * _dir(rng, _unit(obj_xy - robot_xy), spread=0.6)
     elif skill == "slide-box":
         size = [float(rng.uniform(0.25, 0.4)), float(rng.uniform(0.25, 0.4)), float(rng.uniform(0.15, 0.3))]
-        objects.append(
-            {
-                "name": "box",
-                "kind": "box",
-                "size": size,
-                "mass": 1.5,
-                "pose": {"position": [*obj_xy, size[2] / 2], "quaternion": _yaw_quat(obj_yaw)},
-            }
-        )
+        objects.append(box_object("box", obj_xy, size, obj_yaw, mass=1.5))
         name = "box"
         goal_xy = obj_xy + float(rng.uniform(0.5, 1.2)) * _dir(rng, _unit(obj_xy - robot_xy), spread=0.5)
     else:  # kick-ball
-        r = float(rng.uniform(0.10, 0.12))
-        objects.append({"name": "ball", "kind": "ball", "size": [r], "mass": 0.45, "pose": {"position": [*obj_xy, r]}})
+        objects.append(ball_object("ball", obj_xy, float(rng.uniform(0.10, 0.12)), mass=0.45))
         name = "ball"
         goal_xy = obj_xy + float(rng.uniform(2.0, 4.0)) * _dir(rng, _unit(obj_xy - robot_xy), spread=0.8)
     scene = scene_from_dict(

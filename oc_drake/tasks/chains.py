@@ -12,24 +12,10 @@ from __future__ import annotations
 import numpy as np
 
 from oc_drake.models.scene import SceneSpec, scene_from_dict
+from oc_drake.planning.scenarios import ball_object, box_object, pose_dict
 from oc_drake.tasks.task import DEFAULT_POSE_TOLERANCE, DEFAULT_REGION_RADIUS, Stage, Target, Task
 
 CHAIN_TASKS: tuple[str, ...] = ("stack-boxes", "push-stack", "carry-push", "relocate-kick", "push-relocate")
-
-
-def _q(yaw: float) -> list[float]:
-    return [float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2))]
-
-
-def _pose(xy: np.ndarray, z: float, yaw: float = 0.0) -> dict:
-    return {"position": [float(xy[0]), float(xy[1]), float(z)], "quaternion": _q(yaw)}
-
-
-def _box(name: str, xy: np.ndarray, size: list[float], yaw: float, mass: float = 2.0, kind: str = "box", color=None) -> dict:
-    d = {"name": name, "kind": kind, "size": size, "mass": mass, "pose": _pose(xy, size[2] / 2, yaw)}
-    if color is not None:
-        d["color"] = color
-    return d
 
 
 def chain_scenario(name: str, seed: int) -> tuple[SceneSpec, Task]:
@@ -54,7 +40,7 @@ def chain_scenario(name: str, seed: int) -> tuple[SceneSpec, Task]:
         for i, side in enumerate(sides):
             xy = ahead * rng.uniform(1.0, 2.2) + left * side * rng.uniform(0.8, 1.4) + ahead * 0.6 * i
             objects.append(
-                _box(
+                box_object(
                     f"box{i}",
                     xy,
                     [0.3, 0.3, 0.25],
@@ -66,11 +52,11 @@ def chain_scenario(name: str, seed: int) -> tuple[SceneSpec, Task]:
     elif name == "push-stack":
         suitcase = spot((1.2, 1.5), (-0.2, 0.2))
         objects.append(
-            _box("suitcase", suitcase, [0.3, 0.5, 0.55], yaw + float(rng.uniform(-0.2, 0.2)), mass=6.0, kind="suitcase")
+            box_object("suitcase", suitcase, [0.3, 0.5, 0.55], yaw + float(rng.uniform(-0.2, 0.2)), mass=6.0, kind="suitcase")
         )
         goal = suitcase + ahead * rng.uniform(0.8, 1.2) + left * rng.uniform(-0.3, 0.3)
         small = spot((0.8, 1.2), (0.9, 1.3))
-        objects.append(_box("small_box", small, [0.25, 0.25, 0.2], float(rng.uniform(-0.5, 0.5)), mass=1.0))
+        objects.append(box_object("small_box", small, [0.25, 0.25, 0.2], float(rng.uniform(-0.5, 0.5)), mass=1.0))
         stages += [
             Stage("suitcase", "push-suitcase", region(goal, 0.15)),
             Stage("small_box", "carry-box", pose(goal), "suitcase"),
@@ -78,28 +64,28 @@ def chain_scenario(name: str, seed: int) -> tuple[SceneSpec, Task]:
     elif name == "carry-push":
         shelf_xy = ahead * 3.0 + left * rng.uniform(-0.2, 0.2)
         objects.append(
-            {"name": "shelf", "kind": "shelf", "size": [0.9, 0.5, 0.75], "pose": _pose(shelf_xy, 0.375, yaw + np.pi / 2)}
+            {"name": "shelf", "kind": "shelf", "size": [0.9, 0.5, 0.75], "pose": pose_dict(shelf_xy, 0.375, yaw + np.pi / 2)}
         )
-        objects.append(_box("box", spot((1.0, 1.4), (0.8, 1.2)), [0.28, 0.28, 0.22], float(rng.uniform(-0.5, 0.5)), mass=1.5))
+        objects.append(
+            box_object("box", spot((1.0, 1.4), (0.8, 1.2)), [0.28, 0.28, 0.22], float(rng.uniform(-0.5, 0.5)), mass=1.5)
+        )
         large = shelf_xy - ahead * rng.uniform(1.3, 1.6) + left * rng.uniform(-0.2, 0.2)
-        objects.append(_box("large_box", large, [0.3, 0.45, 0.6], yaw + np.pi / 2, mass=5.0, kind="suitcase"))
+        objects.append(box_object("large_box", large, [0.3, 0.45, 0.6], yaw + np.pi / 2, mass=5.0, kind="suitcase"))
         stages += [
             Stage("box", "carry-box", pose(shelf_xy + left * 0.15), "shelf"),
             Stage("large_box", "push-suitcase", region(shelf_xy, 0.15)),
         ]
     elif name == "relocate-kick":
         ball = spot((1.0, 1.5), (0.6, 1.0))
-        objects.append({"name": "ball", "kind": "ball", "size": [0.15], "mass": 0.45, "pose": _pose(ball, 0.15)})
+        objects.append(ball_object("ball", ball, 0.15, mass=0.45))
         mark = spot((1.3, 1.6), (-0.3, 0.3))
         goal_xy = mark + ahead * 3.0
         stages += [Stage("ball", "relocate-ball", pose(mark)), Stage("ball", "kick-ball", region(goal_xy, 0.6))]
     else:  # push-relocate
         box = spot((1.2, 1.5), (-0.2, 0.2))
-        objects.append(_box("box", box, [0.3, 0.5, 0.45], yaw, mass=4.0))
+        objects.append(box_object("box", box, [0.3, 0.5, 0.45], yaw, mass=4.0))
         area = box + ahead * rng.uniform(0.8, 1.1)
-        objects.append(
-            {"name": "ball", "kind": "ball", "size": [0.14], "mass": 0.4, "pose": _pose(spot((0.8, 1.2), (0.9, 1.3)), 0.14)}
-        )
+        objects.append(ball_object("ball", spot((0.8, 1.2), (0.9, 1.3)), 0.14, mass=0.4))
         stages += [Stage("box", "push-suitcase", region(area, 0.2)), Stage("ball", "relocate-ball", region(area, 0.2), "box")]
     scene = scene_from_dict({"name": f"{name}-{seed}", "robot": {"position": [0.0, 0.0], "yaw": yaw}, "objects": objects})
     task_type = "spatial_rearrangement" if name == "stack-boxes" else "object_transfer"
