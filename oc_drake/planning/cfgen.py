@@ -149,15 +149,19 @@ class CfGen:
     Args:
         scene: the scene (object kinds, sizes and the static props).
         config: the planner switches and limits.
+        warm: solve the canned crouch postures (the IK restarts) now, about 40 ms, rather than
+            during the first plan that needs them.
     """
 
-    def __init__(self, scene: SceneSpec, config: CfGenConfig | None = None) -> None:
+    def __init__(self, scene: SceneSpec, config: CfGenConfig | None = None, *, warm: bool = True) -> None:
         self.scene = scene
         self.config = config or CfGenConfig()
         self.ik = KeyframeSolver()
         self._feet_fk = ForwardKinematics((g1.LEFT_FOOT_BODY, g1.RIGHT_FOOT_BODY))
         self._hands_fk = ForwardKinematics((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))
         self._crouch_cache: list[Keyframe] | None = None
+        if warm:
+            self._crouch_guesses(Keyframe(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(g1.NUM_JOINTS), np.zeros((1, 7))))
 
     # ------------------------------------------------------------------------------------------
     # Public API
