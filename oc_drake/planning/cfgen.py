@@ -91,6 +91,8 @@ MAX_GRASP_HEIGHT = 1.25
 """Highest palm target the G1 can reach, m; above it a plan is refused before any IK."""
 NOMINAL_HEIGHT = standing_base_height(g1.NOMINAL_POSES[g1.DEFAULT_POSE])
 """Pelvis height of the nominal standing pose with the soles on the floor, m."""
+SUPPORT_CLEARANCE = 0.12
+"""How far outside a table's or shelf's footprint the pelvis stands, m (room for the feet and knees)."""
 STAND_TOLERANCE = 0.12
 """Largest joint deviation from the nominal pose (rad) that still counts as standing."""
 
@@ -500,6 +502,8 @@ class CfGen:
                 f"{skill}: phase crouch_grasp: the grasp is {anchor.left_palm[2]:.2f} m high, above the {MAX_GRASP_HEIGHT} m the G1 reaches"
             )
         object_pose = start.object_poses[0]
+        stance_xy = self._clear_of_support(anchor.stance, anchor.approach, obj.position, self._support_under(obj))
+        anchor = replace(anchor, stance=stance_xy)
         phases = self._approach(start, obj, Stance(anchor.stance, anchor.yaw))
         current = phases[-1].end if phases else start
         stance_xy, yaw = anchor.stance, anchor.yaw
@@ -567,6 +571,9 @@ class CfGen:
         left = place_mid + R @ (held.left_palm - mid)
         right = place_mid + R @ (held.right_palm - mid)
         stance_xy = place_mid[:2] - approach * reach_distance(float(place_mid[2]))
+        support_spec = self.scene.object(goal.support) if goal.support is not None else None
+        if support_spec is not None and not support_spec.movable:
+            stance_xy = self._clear_of_support(stance_xy, approach, place_mid, support_spec)
         place_anchor = HandAnchor(approach, stance_xy, left, right, R @ held.left_normal, R @ held.right_normal, held.face_axis)
         # Transport: walk (object carried rigidly) to the place stance.
         phases = self._walk(lift, Stance(stance_xy, yaw), name="transport", carried=True, hands=(True, True))
@@ -590,6 +597,37 @@ class CfGen:
         stand = self._stand_keyframe(release, skill=skill, phase="recover", object_pose=placed_pose)
         phases += [Phase("recover", release, HANDS_OFF), Phase("recover", stand, HANDS_OFF)]
         return phases
+
+    def _support_under(self, obj: ObjectGeometry):  # type: ignore[no-untyped-def]
+        """The static prop the object rests on (its top within 2 cm of the object's bottom, under its centre), if any."""
+        for prop in self.scene.objects:
+            if prop.movable:
+                continue
+            top = prop.pose.position[2] + prop.half_extents[2]
+            local = prop.pose.rotation.T @ (obj.position - np.array(prop.pose.position))
+            if abs(top - obj.bottom) < 0.02 and abs(local[0]) <= prop.half_extents[0] and abs(local[1]) <= prop.half_extents[1]:
+                return prop
+        return None
+
+    @staticmethod
+    def _clear_of_support(stance_xy: FloatArray, approach: FloatArray, centre: FloatArray, prop) -> FloatArray:  # type: ignore[no-untyped-def]
+        """``stance_xy`` moved back along ``-approach`` until the pelvis is `SUPPORT_CLEARANCE` outside the prop's footprint.
+
+        A table or shelf under the object must not be where the robot's legs are; the hands then reach
+        further, and the keyframe IK refuses a stance it cannot reach from.
+        """
+        if prop is None:
+            return stance_xy
+        R = prop.pose.rotation[:2, :2]
+        h = np.array(prop.half_extents[:2])
+        c = R.T @ (np.asarray(centre[:2]) - np.array(prop.pose.position[:2]))  # object centre, prop frame
+        d = R.T @ (-np.asarray(approach))  # backwards, prop frame
+        with np.errstate(divide="ignore"):
+            t = np.where(np.abs(d) > 1e-9, (np.sign(d) * h - c) / d, np.inf)
+        exit_distance = float(np.min(t))  # where the backward ray leaves the footprint
+        required = exit_distance + SUPPORT_CLEARANCE
+        current = float((np.asarray(centre[:2]) - stance_xy) @ approach)
+        return stance_xy if current >= required else np.asarray(centre[:2]) - approach * required
 
     def _holding(self, robot: RobotState, obj: ObjectGeometry) -> bool:
         """Whether the object sits between the hands, off the floor (what a replan carries on from)."""

@@ -61,8 +61,14 @@ def random_scenario(skill: str, seed: int) -> tuple[SceneSpec, Goal]:
         base = 0.0
         if rng.random() < 0.4:
             base = float(rng.uniform(0.3, 0.8))
+            size[0], size[1] = min(size[0], 0.32), min(size[1], 0.32)  # the arms reach across the table's edge
+            # The box near the table's edge on the robot's side (the robot cannot stand in the table).
+            toward = _unit(obj_xy - robot_xy)
+            axes = [np.array([np.cos(obj_yaw), np.sin(obj_yaw)]), np.array([-np.sin(obj_yaw), np.cos(obj_yaw)])]
+            i, sign = max(((i, sg) for i in (0, 1) for sg in (1.0, -1.0)), key=lambda a: float(a[1] * axes[a[0]] @ toward))
+            table_xy = obj_xy + sign * axes[i] * (0.35 - size[i] / 2 - 0.02)
             objects.append(
-                {"name": "table", "kind": "table", "size": [0.7, 0.7, base], "pose": pose_dict(obj_xy, base / 2, obj_yaw)}
+                {"name": "table", "kind": "table", "size": [0.7, 0.7, base], "pose": pose_dict(table_xy, base / 2, obj_yaw)}
             )
         objects.append(box_object("box", obj_xy, size, obj_yaw, base=base))
         name = "box"

@@ -259,3 +259,23 @@ def test_carry_a_box_from_the_floor_onto_a_table():
     # Without the support the same target lies inside the table: refused.
     with pytest.raises(PlanningError, match="inside table 'table'"):
         _plan_scene(scene, Goal("carry-box", "box", np.array([0.6, 1.6])))
+
+
+def test_the_robot_stands_clear_of_the_table_it_picks_from():
+    """Feet outside the table's footprint at the grasp (a kinematic plan that stands in the table is wrong)."""
+    checked = 0
+    for seed in range(SCENES):
+        scene, goal = random_scenario("carry-box", seed)
+        tables = [o for o in scene.objects if o.kind == "table"]
+        if not tables:
+            continue
+        ref = CfGen(scene).plan(robot_state_from_scene(scene), object_states_from_scene(scene), goal)
+        k = dict(_phase_runs(ref))["crouch_grasp"][-1]
+        p, R = FEET(ref.pelvis_position[k], ref.pelvis_quaternion[k], ref.joint_positions[k])
+        table = tables[0]
+        for side in range(2):
+            toe = p[side] + R[side] @ np.array([0.12, 0.0, g1.SOLE_Z])
+            local = table.pose.rotation.T @ (toe - np.array(table.pose.position))
+            assert np.any(np.abs(local[:2]) > np.array(table.half_extents[:2])), f"seed {seed}: a toe inside the table"
+        checked += 1
+    assert checked >= 10
