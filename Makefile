@@ -22,7 +22,7 @@ test: $(STAMP) lint
 	$(PY) -m pytest -m "not slow" -q
 
 test-slow: $(STAMP)
-	$(PY) -m pytest -m slow -q
+	$(PY) -m pytest -m slow -q || test $$? -eq 5  # exit 5: no slow tests collected
 
 lint: $(STAMP)
 	$(PY) -m ruff check oc_drake train tests benchmarks
