@@ -172,6 +172,12 @@ def _alpha_limits(start: Keyframe, end: Keyframe, limits: MotionLimits) -> tuple
         v.append(np.full(d_obj.shape, limits.object_velocity))
         a.append(np.full(d_obj.shape, limits.pelvis_acceleration))
         j.append(np.full(d_obj.shape, limits.pelvis_jerk))
+        # Object rotations count like the pelvis rotation (a phase that only turns an object is timed too).
+        turn = np.array([quaternion_angle(p, q) for p, q in zip(start.object_poses[:, 3:], end.object_poses[:, 3:], strict=True)])
+        dist.append(turn)
+        v.append(np.full(turn.shape, limits.pelvis_angular_velocity))
+        a.append(np.full(turn.shape, limits.pelvis_angular_acceleration))
+        j.append(np.full(turn.shape, limits.pelvis_angular_jerk))
     d = np.concatenate(dist)
     moving = d > 1e-12
     if not moving.any():

@@ -178,3 +178,14 @@ def test_pelvis_rotation_composes_as_hamilton_product():
     # A sanity check of the quaternion helpers the references rely on.
     q = quat_multiply(yaw_quaternion(0.3), yaw_quaternion(0.4))
     np.testing.assert_allclose(q, yaw_quaternion(0.7), atol=1e-12)
+
+
+def test_a_phase_that_only_turns_an_object_is_timed_by_its_rotation():
+    q0 = np.array([[1.0, 0.0, 0.15, 1, 0, 0, 0]])
+    q1 = np.array([[1.0, 0.0, 0.15, *yaw_quaternion(1.0)]])
+    timing = time_phase(
+        _kf(objects=q0),
+        _kf(objects=q1),
+        MotionLimits(pelvis_angular_velocity=1.0, pelvis_angular_acceleration=1e6, pelvis_angular_jerk=1e9),
+    )
+    assert timing.duration_s >= 1.0 - 1e-6  # 1 rad at 1 rad/s
