@@ -88,6 +88,23 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--out", type=Path, required=True, help="output folder")
     plan.add_argument("--no-replay", action="store_true", help="skip replay.html")
 
+    run = sub.add_parser(
+        "run",
+        help="run a task in the closed-loop diagram (CF-Gen, sampler, executor, monitor, MCAP log)",
+        description=(
+            "Run a meta-skill or chaining task from a random scene (--seed N) in the closed-loop diagram until it "
+            "completes. Writes log.mcap (every wire, Foxglove-readable), replay.html, summary.json and scene.yaml into "
+            "--out. Executors: kinematic (the plan played back, no physics) runs today; assisted and policy are not built yet."
+        ),
+    )
+    run.add_argument("--task", required=True, choices=list(_SKILLS + _CHAINS), help="a meta-skill or a chaining task")
+    run.add_argument(
+        "--executor", required=True, choices=["kinematic", "assisted", "policy"], help="what turns plans into motion"
+    )
+    run.add_argument("--seed", type=int, required=True, help="the random scene")
+    run.add_argument("--out", type=Path, required=True, help="output folder")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     layout = sub.add_parser(
         "layout",
         help="write the plan JSON a VLM would for a concept layout (a heart, a word)",
@@ -263,6 +280,28 @@ def _write_plan(args: argparse.Namespace, scene, reference, name: str, extra: di
     return 0
 
 
+def _run(args: argparse.Namespace) -> int:
+    from oc_drake.run import run_task
+
+    if args.task in _CHAINS:
+        from oc_drake.tasks.chains import chain_scenario
+
+        scene, task = chain_scenario(args.task, args.seed)
+    else:
+        from oc_drake.planning.scenarios import random_scenario
+        from oc_drake.tasks.stages import single_skill_task
+
+        scene, goal = random_scenario(args.task, args.seed)
+        task = single_skill_task(goal)
+    summary = run_task(scene, task, executor=args.executor, out_dir=args.out, seed=args.seed, progress=not args.no_progress)
+    print(
+        f"{'succeeded' if summary['success'] else 'FAILED'}: {summary['task']} with the {summary['executor']} executor, "
+        f"{summary['sim_time_s']:.1f} s simulated in {summary['wall_time_s']:.1f} s, {summary['replans']} replans"
+    )
+    print(f"wrote {args.out / 'summary.json'}, {args.out / 'log.mcap'} and {args.out / 'replay.html'}")
+    return 0 if summary["success"] else 1
+
+
 def _layout(args: argparse.Namespace) -> int:
     import json
 
@@ -307,6 +346,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _plan(args)
         if args.command == "layout":
             return _layout(args)
+        if args.command == "run":
+            return _run(args)
     except OcDrakeError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -254,3 +254,25 @@ def test_plan_file_that_is_not_json(tmp_path):
     path.write_text("{not json")
     r = _run("plan", "--plan-file", str(path), "--out", str(tmp_path / "out"))
     assert r.returncode == 2 and r.stderr.startswith("error: plan: not valid JSON at line 1"), r.stderr
+
+
+def test_run_kinematic_writes_summary_log_and_replay(tmp_path):
+    r = _run("run", "--task", "carry-box", "--executor", "kinematic", "--seed", "0", "--out", str(tmp_path), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for key in (
+        "task",
+        "executor",
+        "seed",
+        "success",
+        "final_object_error_m",
+        "replans",
+        "assist_impulse_Ns",
+        "sim_time_s",
+        "wall_time_s",
+        "realtime_factor",
+    ):
+        assert key in summary
+    assert summary["success"] is True and (tmp_path / "log.mcap").exists() and (tmp_path / "replay.html").exists()
+    r = _run("run", "--task", "carry-box", "--executor", "assisted", "--seed", "0", "--out", str(tmp_path / "a"))
+    assert r.returncode == 2 and r.stderr.startswith("error: --executor: the 'assisted' executor is not built yet")

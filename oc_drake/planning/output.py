@@ -59,7 +59,46 @@ def kinematic_replay(scene: SceneSpec, reference: Reference, path: Path, *, fps:
 
     Recorded at ``fps``, or slower so that the recording holds at most `MAX_REPLAY_FRAMES` frames.
     """
-    fps = min(fps, MAX_REPLAY_FRAMES / max(reference.duration_s, 1e-9))
+    replay_from_arrays(
+        scene,
+        reference.time,
+        reference.pelvis_position,
+        reference.pelvis_quaternion,
+        reference.joint_positions,
+        reference.object_names,
+        reference.object_poses,
+        path,
+        fps=fps,
+    )
+
+
+def replay_from_arrays(
+    scene: SceneSpec,
+    time: NDArray[np.float64],
+    pelvis_position: NDArray[np.float64],
+    pelvis_quaternion: NDArray[np.float64],
+    joint_positions: NDArray[np.float64],
+    object_names: tuple[str, ...] | list[str],
+    object_poses: NDArray[np.float64],
+    path: Path,
+    *,
+    fps: float = 25.0,
+) -> None:
+    """A Meshcat recording of robot and object states over ``time`` (T,): a plan, or a logged run.
+
+    Args:
+        scene: the scene (geometry of robot, objects and props).
+        time: (T,) s.
+        pelvis_position: (T, 3) m.
+        pelvis_quaternion: (T, 4) (w, x, y, z).
+        joint_positions: (T, 29) rad, canonical order.
+        object_names: the M objects of ``object_poses``.
+        object_poses: (T, M, 7).
+        path: the HTML file to write.
+        fps: frames per second (capped so the recording holds at most `MAX_REPLAY_FRAMES`).
+    """
+    duration = float(time[-1] - time[0]) if len(time) > 1 else 0.0
+    fps = min(fps, MAX_REPLAY_FRAMES / max(duration, 1e-9))
     built = build_drake_scene(scene, visual=True)
     meshcat = Meshcat()
     visualizer = MeshcatVisualizer.AddToBuilder(
@@ -70,19 +109,19 @@ def kinematic_replay(scene: SceneSpec, reference: Reference, path: Path, *, fps:
     plant_context = built.plant.GetMyContextFromRoot(context)
     built.set_initial_state(plant_context)
     adapter = DrakeRobotAdapter(built.plant, built.robot)
-    centre = reference.pelvis_position.mean(axis=0)
+    centre = pelvis_position.mean(axis=0)
     meshcat.SetCameraPose(centre + np.array([2.5, -3.0, 1.8]), centre + np.array([0.0, 0.0, -0.3]))
     visualizer.StartRecording(set_transforms_while_recording=False)
-    step = max(1, int(round(1.0 / (fps * reference.dt))))
-    for k in list(range(0, reference.num_frames, step)) + [reference.num_frames - 1]:
-        state = RobotState.standing(reference.joint_positions[k], reference.pelvis_position[k], reference.pelvis_quaternion[k])
-        adapter.set_state(plant_context, state)
-        for i, name in enumerate(reference.object_names):
+    dt = float(np.median(np.diff(time))) if len(time) > 1 else 1.0
+    step = max(1, int(round(1.0 / (fps * dt))))
+    for k in [*range(0, len(time), step), len(time) - 1]:
+        adapter.set_state(plant_context, RobotState.standing(joint_positions[k], pelvis_position[k], pelvis_quaternion[k]))
+        for i, name in enumerate(object_names):
             if name in built.objects:
-                pose = reference.object_poses[k, i]
+                pose = object_poses[k, i]
                 X = RigidTransform(Quaternion(pose[3:] / np.linalg.norm(pose[3:])), pose[:3])
                 built.plant.SetFloatingBaseBodyPoseInWorldFrame(plant_context, built.objects[name], X)
-        context.SetTime(k * reference.dt)
+        context.SetTime(float(time[k] - time[0]))
         diagram.ForcedPublish(context)
     visualizer.StopRecording()
     visualizer.PublishRecording()

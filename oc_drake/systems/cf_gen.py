@@ -57,9 +57,11 @@ class CfGenSystem(LeafSystem):
         - replan_request
         output_ports:
         - plan
+        - status
 
     ``robot`` is a `RobotSnapshot`, ``objects`` an `ObjectStates`, ``replan_request`` (1) the
-    monitor's request (> 0.5 requests). ``plan`` is the current `Plan`, held in abstract state:
+    monitor's request (> 0.5 requests). ``status`` is the `CfGenStatus` (stage, replans, events).
+    ``plan`` is the current `Plan`, held in abstract state:
     the first plan is made by an initialization event, later ones by a 50 Hz unrestricted
     update, so a new plan reaches the sampler at the next tick (no direct feedthrough).
 
@@ -84,6 +86,7 @@ class CfGenSystem(LeafSystem):
         self.DeclareInitializationUnrestrictedUpdateEvent(self._Initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(CONTROL_PERIOD_S, 0.0, self._Update)
         self.plan_output = self.DeclareStateOutputPort("plan", self._plan_index)
+        self.status_output = self.DeclareStateOutputPort("status", self._status_index)
 
     def status(self, context: Context) -> CfGenStatus:
         """The bookkeeping in ``context``."""

@@ -24,12 +24,26 @@ from oc_drake.planning.cfgen import CfGen, CfGenConfig, Goal
 from oc_drake.reference import Reference, reference_from_arrays
 from oc_drake.spatial import quat_to_rotation, yaw_of_rotation
 from oc_drake.state import ObjectStates, RobotState
-from oc_drake.tasks.task import Stage, Task
+from oc_drake.tasks.task import Stage, Target, Task
 
 REST_TOLERANCE_M = 0.03
 """How far above its support's top a placed object's bottom may be, m."""
 YAW_TOLERANCE_RAD = math.radians(15)
 """Heading tolerance of a pose target with a yaw, rad."""
+
+
+KICK_GOAL_RADIUS = 0.6
+"""A kicked ball counts as arrived within this distance of its target, m."""
+
+
+def single_skill_task(goal: Goal) -> Task:
+    """A one-stage task for a meta-skill goal (a kick's target is a 0.6 m region, the others 0.1 m poses)."""
+    xy = (float(goal.position[0]), float(goal.position[1]))
+    if goal.skill == "kick-ball":
+        target = Target("region", xy, None, KICK_GOAL_RADIUS)
+    else:
+        target = Target("pose", xy, goal.yaw)
+    return Task(goal.skill, "object_transfer", (Stage(goal.object, goal.skill, target, goal.support),))
 
 
 def stage_goal(stage: Stage) -> Goal:

@@ -45,7 +45,7 @@ def test_port_contract(scenario):
     scene, goal, planner = scenario
     cf = CfGenSystem(planner=planner)
     assert [cf.get_input_port(i).get_name() for i in range(cf.num_input_ports())] == ["robot", "objects", "replan_request"]
-    assert [cf.get_output_port(i).get_name() for i in range(cf.num_output_ports())] == ["plan"]
+    assert [cf.get_output_port(i).get_name() for i in range(cf.num_output_ports())] == ["plan", "status"]
     assert not cf.HasAnyDirectFeedthrough()
 
 

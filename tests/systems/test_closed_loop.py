@@ -1,0 +1,55 @@
+"""The closed-loop diagram with the kinematic executor: every meta-skill and a chaining task run to success."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from oc_drake.logs import read_run_log
+from oc_drake.planning.cfgen import SKILLS
+from oc_drake.planning.scenarios import random_scenario
+from oc_drake.run import run_task
+from oc_drake.tasks.chains import chain_scenario
+from oc_drake.tasks.stages import single_skill_task
+
+
+def _task(skill: str, seed: int):
+    scene, goal = random_scenario(skill, seed)
+    return scene, single_skill_task(goal)
+
+
+@pytest.mark.parametrize("skill", list(SKILLS))
+def test_every_meta_skill_runs_with_the_kinematic_executor(skill, tmp_path):
+    scene, task = _task(skill, 1)
+    summary = run_task(scene, task, executor="kinematic", out_dir=tmp_path, seed=1, progress=False)
+    assert summary["success"], summary
+    assert summary["replans"] == 0 and summary["assist_impulse_Ns"] == 0.0
+    log = read_run_log(tmp_path / "log.mcap")
+    n = len(log.robot.time)
+    assert n > 50 and log.contact_flow.values.shape == (n, 539) and log.objects.poses.shape[0] == n
+    np.testing.assert_allclose(np.diff(log.robot.time), 0.02, atol=1e-9)  # one message per 50 Hz tick
+    assert [e[2] for e in log.events][-1] == "task complete"
+    assert json.loads((tmp_path / "summary.json").read_text())["success"] is True
+    assert (tmp_path / "replay.html").stat().st_size > 100_000
+
+
+def test_a_chaining_task_runs_stage_after_stage(tmp_path):
+    scene, task = chain_scenario("push-stack", 0)
+    summary = run_task(scene, task, executor="kinematic", out_dir=tmp_path, seed=0, progress=False)
+    assert summary["success"], summary
+    texts = [e[1] for e in summary["events"]]
+    assert (
+        texts[0].startswith("plan: stage 0")
+        and any(t.startswith("next: stage 1") for t in texts)
+        and texts[-1] == "task complete"
+    )
+
+
+def test_unbuilt_executors_are_refused(tmp_path):
+    from oc_drake.errors import InvalidSceneError
+
+    scene, task = _task("carry-box", 0)
+    with pytest.raises(InvalidSceneError, match="not built yet"):
+        run_task(scene, task, executor="assisted", out_dir=tmp_path, progress=False)
