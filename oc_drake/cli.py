@@ -94,7 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "Run a meta-skill or chaining task from a random scene (--seed N) in the closed-loop diagram until it "
             "completes. Writes log.mcap (every wire, Foxglove-readable), replay.html, summary.json and scene.yaml into "
-            "--out. Executors: kinematic (the plan played back, no physics) runs today; assisted and policy are not built yet."
+            "--out. Executors: kinematic (the plan played back, no physics) and policy (the physical plant driven by an exported "
+            "actor, --checkpoint F.pt2) run today; assisted is not built yet."
         ),
     )
     run.add_argument("--task", required=True, choices=list(_SKILLS + _CHAINS), help="a meta-skill or a chaining task")
@@ -102,6 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--executor", required=True, choices=["kinematic", "assisted", "policy"], help="what turns plans into motion"
     )
     run.add_argument("--seed", type=int, required=True, help="the random scene")
+    run.add_argument("--checkpoint", type=Path, help="the exported actor (.pt2) for --executor policy")
+    run.add_argument("--duration", type=_positive_float, default=900.0, help="simulated seconds at most (default 900)")
     run.add_argument("--out", type=Path, required=True, help="output folder")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -293,7 +296,16 @@ def _run(args: argparse.Namespace) -> int:
 
         scene, goal = random_scenario(args.task, args.seed)
         task = single_skill_task(goal)
-    summary = run_task(scene, task, executor=args.executor, out_dir=args.out, seed=args.seed, progress=not args.no_progress)
+    summary = run_task(
+        scene,
+        task,
+        executor=args.executor,
+        out_dir=args.out,
+        seed=args.seed,
+        checkpoint=args.checkpoint,
+        max_time_s=args.duration,
+        progress=not args.no_progress,
+    )
     print(
         f"{'succeeded' if summary['success'] else 'FAILED'}: {summary['task']} with the {summary['executor']} executor, "
         f"{summary['sim_time_s']:.1f} s simulated in {summary['wall_time_s']:.1f} s, {summary['replans']} replans"

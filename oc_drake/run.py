@@ -1,7 +1,8 @@
 """`oc-drake run`: a task in the closed-loop diagram, with its log, replay and summary.
 
-Only the ``kinematic`` executor is built so far (the plan played back, no physics); the
-``assisted`` and ``policy`` executors and the physical plant are the open part of issue 6.
+Built: the ``kinematic`` executor (the plan played back, no physics) and the ``policy``
+executor (the physical plant driven by an exported CF-Track actor; until training exists only
+random weights, so the robot falls). The ``assisted`` executor is the open part of issue 6.
 """
 
 from __future__ import annotations
@@ -19,12 +20,12 @@ from oc_drake.logs import read_run_log
 from oc_drake.models.scene import SceneSpec
 from oc_drake.planning.output import replay_from_arrays
 from oc_drake.runs import write_json, write_scene
-from oc_drake.systems.closed_loop import build_kinematic_loop
+from oc_drake.systems.closed_loop import build_kinematic_loop, build_policy_loop
 from oc_drake.tasks.task import Task
 from oc_drake.timing import CONTROL_PERIOD_S
 
 EXECUTORS = ("kinematic", "assisted", "policy")
-BUILT_EXECUTORS = ("kinematic",)
+BUILT_EXECUTORS = ("kinematic", "policy")
 SETTLE_S = 0.5
 """Simulated time after the task completes, s."""
 
@@ -44,6 +45,7 @@ def run_task(
     executor: str,
     out_dir: Path,
     seed: int | None = None,
+    checkpoint: Path | None = None,
     max_time_s: float = 900.0,
     progress: bool = True,
 ) -> dict[str, Any]:
@@ -52,12 +54,21 @@ def run_task(
         raise InvalidSceneError("--executor", f"unknown executor {executor!r} (known: {', '.join(EXECUTORS)})")
     if executor not in BUILT_EXECUTORS:
         raise InvalidSceneError(
-            "--executor", f"the {executor!r} executor is not built yet; only {', '.join(BUILT_EXECUTORS)} runs today"
+            "--executor", f"the {executor!r} executor is not built yet; {', '.join(BUILT_EXECUTORS)} run today"
         )
+    if executor == "policy" and (checkpoint is None or not Path(checkpoint).is_file()):
+        raise InvalidSceneError("--checkpoint", f"the policy executor needs an exported actor (.pt2), got {str(checkpoint)!r}")
     out_dir.mkdir(parents=True, exist_ok=True)
     log_path = out_dir / "log.mcap"
-    loop = build_kinematic_loop(scene, task, log_path=log_path)
+    loop: Any
+    if executor == "kinematic":
+        loop = build_kinematic_loop(scene, task, log_path=log_path)
+    else:
+        assert checkpoint is not None
+        loop = build_policy_loop(scene, task, checkpoint=checkpoint, log_path=log_path)
     simulator = Simulator(loop.diagram)
+    if executor == "policy":
+        loop.scene.set_initial_state(loop.scene.plant.GetMyContextFromRoot(simulator.get_mutable_context()))
     start = time.perf_counter()
     simulator.Initialize()
     context = simulator.get_context()
@@ -65,10 +76,11 @@ def run_task(
     done_at = None
     bar = tqdm(total=None, desc="simulating", unit="s sim", disable=not progress, leave=False)
     t = 0.0
-    while t < max_time_s:
-        t = round(t + CONTROL_PERIOD_S * 25, 10)  # half a second of simulated time per step of the loop
+    while t < max_time_s - 1e-9:
+        step = min(CONTROL_PERIOD_S * 25, max_time_s - t)  # half a second of simulated time per step of the loop
+        t = round(t + step, 10)
         simulator.AdvanceTo(t)
-        bar.update(CONTROL_PERIOD_S * 25)
+        bar.update(step)
         if loop.cf_gen.status(cf_context).done:
             done_at = done_at if done_at is not None else t
             if t - done_at >= SETTLE_S:
@@ -78,7 +90,7 @@ def run_task(
     assert loop.logger is not None
     loop.logger.close()
     status = loop.cf_gen.status(cf_context)
-    objects = loop.executor.objects_output.Eval(loop.executor.GetMyContextFromRoot(context))
+    objects = loop.cf_gen.objects_input.Eval(cf_context)
     log = read_run_log(log_path)
     replay_from_arrays(
         scene,

@@ -1,7 +1,8 @@
 """The closed-loop diagram: CF-Gen, the contact-flow sampler, an executor, the failure monitor, the log.
 
-Today one executor is built: `KinematicExecutor` (the plan played back, no physics). The
-physical plant with the ``assisted`` and ``policy`` executors is the next step (issue 6).
+Built: `build_kinematic_loop` (the plan played back, no physics) and `build_policy_loop` (the
+physical plant driven by the CF-Track policy from a TorchScript checkpoint). The ``assisted``
+executor is the next step (issue 6).
 """
 
 from __future__ import annotations
@@ -9,9 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import Multiplexer
 
+from oc_drake.models.drake_builder import DrakeScene, build_drake_scene
 from oc_drake.models.scene import SceneSpec
 from oc_drake.monitor import MonitorConfig
 from oc_drake.planning.cfgen import CfGenConfig, object_states_from_scene, robot_state_from_scene
@@ -20,6 +23,9 @@ from oc_drake.systems.contact_flow_sampler import ContactFlowSampler
 from oc_drake.systems.failure_monitor import FailureMonitorSystem
 from oc_drake.systems.kinematic_executor import KinematicExecutor
 from oc_drake.systems.mcap_logger import McapLogger
+from oc_drake.systems.object_states import ObjectStatesSystem
+from oc_drake.systems.policy_executor import PolicyExecutor
+from oc_drake.systems.robot_state import RobotStateSystem
 from oc_drake.tasks.stages import TaskPlanner
 from oc_drake.tasks.task import Task
 
@@ -66,16 +72,81 @@ def build_kinematic_loop(
     builder.Connect(mon.replan_request_output, cf.replan_request_input)
     logger = None
     if log_path is not None:
-        logger = builder.AddSystem(McapLogger(path=log_path))
-        logger.set_name("mcap_logger")
-        mux = builder.AddSystem(Multiplexer([1, 1]))
-        builder.Connect(mon.deviation_output, mux.get_input_port(0))
-        builder.Connect(mon.replan_request_output, mux.get_input_port(1))
-        builder.Connect(mux.get_output_port(), logger.GetInputPort("deviation"))
-        builder.Connect(ex.robot_output, logger.GetInputPort("robot"))
-        builder.Connect(ex.objects_output, logger.GetInputPort("objects"))
-        builder.Connect(cf.status_output, logger.GetInputPort("status"))
-        builder.Connect(sampler.contact_flow_output, logger.GetInputPort("contact_flow"))
+        logger = _add_logger(builder, log_path, ex.robot_output, ex.objects_output, cf, sampler, mon, None)
     diagram = builder.Build()
     diagram.set_name("oc_drake_kinematic_loop")
     return ClosedLoop(diagram, planner, cf, sampler, mon, ex, logger)
+
+
+def _add_logger(builder: DiagramBuilder, path: Path, robot_port, objects_port, cf, sampler, mon, action_port) -> McapLogger:  # type: ignore[no-untyped-def]
+    """An `McapLogger` on every wire of the loop (``action_port`` may be ``None``)."""
+    logger = builder.AddSystem(McapLogger(path=path))
+    logger.set_name("mcap_logger")
+    mux = builder.AddSystem(Multiplexer([1, 1]))
+    builder.Connect(mon.deviation_output, mux.get_input_port(0))
+    builder.Connect(mon.replan_request_output, mux.get_input_port(1))
+    builder.Connect(mux.get_output_port(), logger.GetInputPort("deviation"))
+    builder.Connect(robot_port, logger.GetInputPort("robot"))
+    builder.Connect(objects_port, logger.GetInputPort("objects"))
+    builder.Connect(cf.status_output, logger.GetInputPort("status"))
+    builder.Connect(sampler.contact_flow_output, logger.GetInputPort("contact_flow"))
+    if action_port is not None:
+        builder.Connect(action_port, logger.GetInputPort("action"))
+    return logger
+
+
+@dataclass
+class PolicyLoop:
+    """The physical closed loop with the policy executor."""
+
+    diagram: Diagram
+    planner: TaskPlanner
+    cf_gen: CfGenSystem
+    sampler: ContactFlowSampler
+    monitor: FailureMonitorSystem
+    executor: PolicyExecutor
+    scene: DrakeScene
+    logger: McapLogger | None
+
+
+def build_policy_loop(
+    scene: SceneSpec, task: Task, *, checkpoint: Path, log_path: Path | None = None, config: CfGenConfig | None = None
+) -> PolicyLoop:
+    """The plant (robot and objects, PD actuators, 0.005 s) driven by the CF-Track policy in the closed loop."""
+    drake = build_drake_scene(scene, visual=False)
+    builder, plant = drake.builder, drake.plant
+    robot = builder.AddSystem(RobotStateSystem(plant=plant, robot=drake.robot))
+    robot.set_name("robot_state")
+    objects = builder.AddSystem(ObjectStatesSystem(plant=plant, bodies=drake.objects))
+    objects.set_name("object_states")
+    builder.Connect(plant.get_state_output_port(), robot.plant_state_input)
+    builder.Connect(plant.get_body_poses_output_port(), robot.body_poses_input)
+    builder.Connect(plant.get_body_poses_output_port(), objects.body_poses_input)
+    builder.Connect(plant.get_body_spatial_velocities_output_port(), objects.body_velocities_input)
+    planner = TaskPlanner(scene, task, config)
+    cf = builder.AddSystem(CfGenSystem(planner=planner))
+    cf.set_name("cf_gen")
+    sampler = builder.AddSystem(ContactFlowSampler())
+    sampler.set_name("contact_flow_sampler")
+    mon = builder.AddSystem(FailureMonitorSystem())
+    mon.set_name("failure_monitor")
+    half = {o.name: np.array(o.half_extents) for o in scene.movable_objects}
+    ex = builder.AddSystem(PolicyExecutor(checkpoint=checkpoint, half_extents=half, active_object=task.stages[0].object))
+    ex.set_name("cf_track_policy")
+    builder.Connect(robot.robot_output, cf.robot_input)
+    builder.Connect(objects.objects_output, cf.objects_input)
+    builder.Connect(robot.robot_output, sampler.robot_input)
+    builder.Connect(objects.objects_output, mon.objects_input)
+    builder.Connect(cf.plan_output, sampler.plan_input)
+    builder.Connect(cf.plan_output, mon.plan_input)
+    builder.Connect(mon.replan_request_output, cf.replan_request_input)
+    builder.Connect(sampler.contact_flow_output, ex.contact_flow_input)
+    builder.Connect(robot.robot_output, ex.robot_input)
+    builder.Connect(objects.objects_output, ex.objects_input)
+    builder.Connect(ex.desired_state_output, plant.get_desired_state_input_port(drake.robot))
+    logger = None
+    if log_path is not None:
+        logger = _add_logger(builder, log_path, robot.robot_output, objects.objects_output, cf, sampler, mon, ex.action_output)
+    diagram = builder.Build()
+    diagram.set_name("oc_drake_policy_loop")
+    return PolicyLoop(diagram, planner, cf, sampler, mon, ex, drake, logger)

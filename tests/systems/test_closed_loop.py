@@ -53,3 +53,20 @@ def test_unbuilt_executors_are_refused(tmp_path):
     scene, task = _task("carry-box", 0)
     with pytest.raises(InvalidSceneError, match="not built yet"):
         run_task(scene, task, executor="assisted", out_dir=tmp_path, progress=False)
+
+
+def test_the_policy_executor_with_random_weights_runs_2s_in_physics(tmp_path):
+    from oc_drake.policy.model import random_checkpoint
+
+    checkpoint = random_checkpoint(tmp_path / "random.pt2")
+    scene, task = _task("carry-box", 0)
+    summary = run_task(
+        scene, task, executor="policy", checkpoint=checkpoint, out_dir=tmp_path / "run", max_time_s=2.0, progress=False
+    )
+    assert summary["sim_time_s"] == pytest.approx(2.0) and summary["success"] is False  # random weights: nothing is carried
+    log = read_run_log(tmp_path / "run" / "log.mcap")
+    assert log.action.values.shape == (101, 29) and np.any(log.action.values != 0)
+    from oc_drake.errors import InvalidSceneError
+
+    with pytest.raises(InvalidSceneError, match="--checkpoint"):
+        run_task(scene, task, executor="policy", checkpoint=tmp_path / "absent.pt2", out_dir=tmp_path / "r2", progress=False)

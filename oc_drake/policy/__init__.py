@@ -1,0 +1,1 @@
+"""CF-Track: the transformer actor (torch) and its exported, loadable form."""

@@ -1,0 +1,97 @@
+"""`PolicyExecutor`: the CF-Track policy in the diagram, from an exported checkpoint."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, Context, DiscreteValues, EventStatus, LeafSystem
+
+from oc_drake.contact_flow import FLOW_SIZE
+from oc_drake.models import g1
+from oc_drake.observation import (
+    FRAME_OBS_SIZE,
+    HISTORY,
+    ObjectPose,
+    frame_observation,
+    initial_history,
+    no_object,
+    policy_observation,
+    push_history,
+)
+from oc_drake.policy.model import ExportedPolicy
+from oc_drake.state import ObjectStates, RobotSnapshot
+from oc_drake.systems.values import expect
+from oc_drake.timing import CONTROL_PERIOD_S
+
+
+class PolicyExecutor(LeafSystem):
+    """Runs the policy at 50 Hz on the contact flow and the observation history; outputs PD targets.
+
+    .. pydrake_system::
+
+        name: PolicyExecutor
+        input_ports:
+        - contact_flow
+        - robot
+        - objects
+        output_ports:
+        - desired_state
+        - action
+
+    Discrete state: the history (5 x 138, newest first), the last action (29), the PD desired
+    state (58: nominal pose + action x `g1.ACTION_SCALE`, then zero velocities) and a flag set
+    at the first update, which fills the history with its first frame. ``desired_state`` and
+    ``action`` are state outputs (held between ticks, no direct feedthrough).
+
+    Args:
+        checkpoint: an exported actor (``.pt2``, `oc_drake.policy.model.export_policy`).
+        half_extents: object name -> (3,) bounding-box half extents, m.
+        active_object: the object whose state the observation carries (``None``: no object).
+    """
+
+    def __init__(self, *, checkpoint: Path, half_extents: dict[str, np.ndarray], active_object: str | None) -> None:
+        super().__init__()
+        self._policy = ExportedPolicy(checkpoint)
+        self._half = {k: np.asarray(v, dtype=float) for k, v in half_extents.items()}
+        self._active = active_object
+        self.contact_flow_input = self.DeclareVectorInputPort("contact_flow", FLOW_SIZE)
+        self.robot_input = self.DeclareAbstractInputPort("robot", AbstractValue.Make(None))
+        self.objects_input = self.DeclareAbstractInputPort("objects", AbstractValue.Make(None))
+        self._history = self.DeclareDiscreteState(HISTORY * FRAME_OBS_SIZE)
+        self._action = self.DeclareDiscreteState(g1.NUM_JOINTS)
+        nominal = np.concatenate([g1.NOMINAL_POSES[g1.DEFAULT_POSE], np.zeros(g1.NUM_JOINTS)])
+        self._desired = self.DeclareDiscreteState(BasicVector(nominal))
+        self._started = self.DeclareDiscreteState(1)
+        self.DeclarePeriodicDiscreteUpdateEvent(CONTROL_PERIOD_S, 0.0, self._Update)
+        self.desired_state_output = self.DeclareStateOutputPort("desired_state", self._desired)
+        self.action_output = self.DeclareStateOutputPort("action", self._action)
+
+    def history(self, context: Context) -> np.ndarray:
+        """(5, 138) the observation history in ``context`` (newest first)."""
+        return context.get_discrete_state(self._history).value().reshape(HISTORY, FRAME_OBS_SIZE).copy()
+
+    def _object(self, objects: ObjectStates) -> ObjectPose:
+        if self._active is None or self._active not in objects.names:
+            return no_object()
+        pose = objects.pose(self._active)
+        return ObjectPose(pose[:3], pose[3:], self._half[self._active], np.array(1.0))
+
+    def _Update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
+        robot = expect(self.robot_input.Eval(context), RobotSnapshot, "robot")
+        objects = expect(self.objects_input.Eval(context), ObjectStates, "objects")
+        flow = self.contact_flow_input.Eval(context)
+        last = context.get_discrete_state(self._action).value()
+        frame = frame_observation(robot.state, robot.bodies, self._object(objects), last)
+        if context.get_discrete_state(self._started).value()[0] < 0.5:
+            history = initial_history(frame)
+        else:
+            history = push_history(self.history(context), frame)
+        action = self._policy(policy_observation(flow, history))
+        discrete_state.get_mutable_vector(self._history).SetFromVector(history.ravel())
+        discrete_state.get_mutable_vector(self._action).SetFromVector(action)
+        targets = g1.NOMINAL_POSES[g1.DEFAULT_POSE] + g1.ACTION_SCALE * action
+        discrete_state.get_mutable_vector(self._desired).SetFromVector(np.concatenate([targets, np.zeros(g1.NUM_JOINTS)]))
+        discrete_state.get_mutable_vector(self._started).SetFromVector([1.0])
+        return EventStatus.Succeeded()

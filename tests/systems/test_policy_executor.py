@@ -1,0 +1,81 @@
+"""PolicyExecutor with a random-weight checkpoint in the physical closed loop: contract, hold, history, reset."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from oc_drake.observation import FRAME_OBS_SIZE, HISTORY
+from oc_drake.planning.scenarios import random_scenario
+from oc_drake.policy.model import ExportedPolicy, TransformerActor, random_checkpoint
+from oc_drake.systems.closed_loop import build_policy_loop
+from oc_drake.tasks.stages import single_skill_task
+
+
+@pytest.fixture(scope="module")
+def loop(tmp_path_factory):
+    checkpoint = random_checkpoint(tmp_path_factory.mktemp("policy") / "random.pt2")
+    scene, goal = random_scenario("carry-box", 1)
+    built = build_policy_loop(scene, single_skill_task(goal), checkpoint=checkpoint)
+    simulator = Simulator(built.diagram)
+    built.scene.set_initial_state(built.scene.plant.GetMyContextFromRoot(simulator.get_mutable_context()))
+    return built, simulator, checkpoint
+
+
+def test_port_contract(loop):
+    built, _, _ = loop
+    ex = built.executor
+    assert [ex.get_input_port(i).get_name() for i in range(ex.num_input_ports())] == ["contact_flow", "robot", "objects"]
+    assert [ex.get_output_port(i).get_name() for i in range(ex.num_output_ports())] == ["desired_state", "action"]
+    assert ex.desired_state_output.size() == 58 and ex.action_output.size() == 29 and ex.contact_flow_input.size() == 539
+    assert not ex.HasAnyDirectFeedthrough()
+
+
+def test_the_exported_policy_matches_the_module(tmp_path):
+    import torch
+
+    torch.manual_seed(3)
+    model = TransformerActor()
+    from oc_drake.policy.model import export_policy
+
+    export_policy(model, tmp_path / "p.pt2")
+    obs = np.random.default_rng(0).normal(size=(2, 1229))
+    with torch.inference_mode():
+        expected = model(torch.as_tensor(obs, dtype=torch.float32)).double().numpy()
+    policy = ExportedPolicy(tmp_path / "p.pt2")
+    np.testing.assert_allclose(policy(obs), expected, atol=1e-5)
+    np.testing.assert_allclose(policy(obs[0]), expected[0], atol=1e-5)  # one env, no batch axis
+    with pytest.raises(FileNotFoundError, match="checkpoint"):
+        ExportedPolicy(tmp_path / "absent.pt2")
+
+
+def test_runs_2s_holds_at_50hz_shifts_history_and_resets_exactly(loop):
+    built, simulator, _ = loop
+    initial = simulator.get_context().Clone()
+    runs = []
+    for _ in range(2):
+        simulator.get_mutable_context().SetTimeStateAndParametersFrom(initial)
+        simulator.Initialize()
+        ctx = built.executor.GetMyContextFromRoot(simulator.get_context())
+        targets, histories, times = [], [], []
+        t = 0.0
+        while t < 2.0 - 1e-9:
+            t = round(t + 0.005, 6)
+            simulator.AdvanceTo(t)
+            times.append(t)
+            targets.append(built.executor.desired_state_output.Eval(ctx).copy())
+            histories.append(built.executor.history(ctx))
+        runs.append(np.array(targets))
+        targets_a = np.array(targets)
+        changed = np.flatnonzero(np.any(np.diff(targets_a, axis=0) != 0, axis=1)) + 1
+        assert len(changed) > 50  # a random policy moves the targets nearly every tick
+        for i in changed:  # a change needs a 20 ms tick in [t[i-1], t[i]) (Drake runs the tick's update as the next step starts)
+            first_tick = np.ceil(times[i - 1] / 0.02 - 1e-9) * 0.02
+            assert first_tick < times[i] - 1e-9, times[i]
+        # Between ticks k and k+1 the history shifts by one frame: slot 1 is the old slot 0.
+        h0, h1 = histories[3], histories[7]  # t = 0.02 and 0.04 (after the updates at those ticks)
+        assert h0.shape == (HISTORY, FRAME_OBS_SIZE)
+        np.testing.assert_array_equal(h1[1], h0[0])
+        np.testing.assert_array_equal(h1[2:], h0[1:-1])
+    np.testing.assert_array_equal(runs[0], runs[1])
