@@ -310,6 +310,7 @@ def _run(args: argparse.Namespace) -> int:
         f"{'succeeded' if summary['success'] else 'FAILED'}: {summary['task']} with the {summary['executor']} executor, "
         f"{summary['sim_time_s']:.1f} s simulated in {summary['wall_time_s']:.1f} s, {summary['replans']} replans"
     )
+    print(summary["timing_table"])
     print(f"wrote {args.out / 'summary.json'}, {args.out / 'log.mcap'} and {args.out / 'replay.html'}")
     return 0 if summary["success"] else 1
 

@@ -128,7 +128,22 @@ def _rotation_angle(q0: FloatArray, q: FloatArray) -> FloatArray:
 
 
 def first_watched_frame(reference: Reference) -> int | None:
-    """The first frame the ``"contact"`` rule watches (see `watched_frames`), or ``None`` if none is."""
+    """The first frame the ``"contact"`` rule watches (see `watched_frames`), or ``None`` if none is.
+
+    Computed once per reference and kept on it (a reference is immutable; the monitor asks every tick).
+    """
+    cached = reference.__dict__.get("_first_watched_frame", _UNSET)
+    if cached is not _UNSET:
+        return cached  # type: ignore[no-any-return]
+    first = _first_watched_frame(reference)
+    object.__setattr__(reference, "_first_watched_frame", first)
+    return first
+
+
+_UNSET = object()
+
+
+def _first_watched_frame(reference: Reference) -> int | None:
     T = reference.num_frames
     hands = np.asarray(reference.contacts, dtype=bool)[:, list(HAND_CONTACT_COLUMNS)].any(axis=1)
     moving = np.zeros(T, dtype=bool)
@@ -230,6 +245,10 @@ def monitor_step(
         return MonitorState(0, 0.0, False)
     k = min(max(int(frame_index), 0), reference.num_frames - 1)
     deviation = float(np.max(object_deviation(observed, predicted_all[k], config.yaw_weight)))
-    watched = bool(watched_frames(reference, config.watch)[k])
+    if config.watch == "always":
+        watched = True
+    else:
+        first = first_watched_frame(reference)
+        watched = first is not None and k >= first
     count = state.consecutive_ticks + 1 if watched and deviation > config.threshold else 0
     return MonitorState(count, deviation, count >= config.debounce_ticks)

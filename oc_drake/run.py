@@ -21,6 +21,7 @@ from oc_drake.models.scene import SceneSpec
 from oc_drake.planning.output import replay_from_arrays
 from oc_drake.runs import write_json, write_scene
 from oc_drake.systems.closed_loop import build_kinematic_loop, build_policy_loop
+from oc_drake.systems.profiling import timing
 from oc_drake.tasks.task import Task
 from oc_drake.timing import CONTROL_PERIOD_S
 
@@ -69,6 +70,8 @@ def run_task(
     simulator = Simulator(loop.diagram)
     if executor == "policy":
         loop.scene.set_initial_state(loop.scene.plant.GetMyContextFromRoot(simulator.get_mutable_context()))
+    profiler = timing()
+    timer = profiler.__enter__()
     start = time.perf_counter()
     simulator.Initialize()
     context = simulator.get_context()
@@ -87,6 +90,7 @@ def run_task(
                 break
     bar.close()
     wall = time.perf_counter() - start
+    profiler.__exit__(None, None, None)
     assert loop.logger is not None
     loop.logger.close()
     status = loop.cf_gen.status(cf_context)
@@ -114,6 +118,8 @@ def run_task(
         "sim_time_s": sim_time,
         "wall_time_s": wall,
         "realtime_factor": sim_time / wall if wall > 0 else None,
+        "systems_ms": timer.summary(),
+        "timing_table": timer.table(wall),
         "events": [list(e) for e in status.events],
     }
     write_json(out_dir / "summary.json", summary)

@@ -13,6 +13,7 @@ from oc_drake.plan import Plan
 from oc_drake.reference import Keyframe, hold_reference
 from oc_drake.state import ObjectStates, RobotSnapshot
 from oc_drake.systems.contact_flow_sampler import control_tick
+from oc_drake.systems.profiling import timed_callback
 from oc_drake.systems.values import expect
 from oc_drake.tasks.stages import TaskPlanner
 from oc_drake.timing import CONTROL_PERIOD_S
@@ -134,12 +135,14 @@ class CfGenSystem(LeafSystem):
         )
         return Plan(reference, tick), status
 
+    @timed_callback
     def _Initialize(self, context: Context, state: State) -> EventStatus:
         robot, objects = self._inputs(context)
         plan, status = self._start_stage(control_tick(context.get_time()), robot, objects, CfGenStatus(), "plan", replan=False)
         self._set(state, plan, status)
         return EventStatus.Succeeded()
 
+    @timed_callback
     def _Update(self, context: Context, state: State) -> EventStatus:
         plan = context.get_abstract_state(int(self._plan_index)).get_value()
         status: CfGenStatus = context.get_abstract_state(int(self._status_index)).get_value()

@@ -9,6 +9,7 @@ from pydrake.systems.framework import BasicVector, Context, DiscreteValues, Even
 from oc_drake.contact_flow import FLOW_SIZE, sample_flow_vector
 from oc_drake.plan import Plan
 from oc_drake.state import RobotSnapshot
+from oc_drake.systems.profiling import timed_callback
 from oc_drake.systems.values import expect
 from oc_drake.timing import CONTROL_PERIOD_S
 
@@ -45,6 +46,7 @@ class ContactFlowSampler(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(CONTROL_PERIOD_S, 0.0, self._Update)
         self.contact_flow_output = self.DeclareStateOutputPort("contact_flow", self._flow)
 
+    @timed_callback
     def _Update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         plan = expect(self.plan_input.Eval(context), Plan, "plan")
         robot = expect(self.robot_input.Eval(context), RobotSnapshot, "robot")

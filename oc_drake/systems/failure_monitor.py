@@ -10,6 +10,7 @@ from oc_drake.monitor import MonitorConfig, MonitorState, monitor_step
 from oc_drake.plan import Plan
 from oc_drake.state import ObjectStates
 from oc_drake.systems.contact_flow_sampler import control_tick
+from oc_drake.systems.profiling import timed_callback
 from oc_drake.systems.values import expect
 from oc_drake.timing import CONTROL_PERIOD_S
 
@@ -63,6 +64,7 @@ class FailureMonitorSystem(LeafSystem):
         """The run of consecutive failure ticks held in ``context`` (this system's context)."""
         return int(context.get_discrete_state(self._bookkeeping).GetAtIndex(0))
 
+    @timed_callback
     def _Update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         plan = expect(self.plan_input.Eval(context), Plan, "plan")
         objects = expect(self.objects_input.Eval(context), ObjectStates, "objects")

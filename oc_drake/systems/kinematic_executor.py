@@ -11,6 +11,7 @@ from pydrake.systems.framework import Context, EventStatus, LeafSystem, State
 from oc_drake.plan import Plan
 from oc_drake.state import BodyPoses, ObjectStates, RobotSnapshot, RobotState
 from oc_drake.systems.contact_flow_sampler import control_tick
+from oc_drake.systems.profiling import timed_callback
 from oc_drake.systems.values import expect
 from oc_drake.timing import CONTROL_PERIOD_S
 
@@ -76,6 +77,7 @@ class KinematicExecutor(LeafSystem):
     def _CalcObjects(self, context: Context, output: AbstractValue) -> None:
         output.set_value(self._current(context).objects)
 
+    @timed_callback
     def _Update(self, context: Context, state: State) -> EventStatus:
         plan = expect(self.plan_input.Eval(context), Plan, "plan")
         ref = plan.reference

@@ -14,6 +14,7 @@ from oc_drake.contact_flow import FLOW_SIZE
 from oc_drake.logs import RunLogWriter
 from oc_drake.models import g1
 from oc_drake.state import ObjectStates, RobotSnapshot
+from oc_drake.systems.profiling import timed_callback
 from oc_drake.systems.values import expect
 from oc_drake.timing import CONTROL_PERIOD_S
 
@@ -108,6 +109,7 @@ class McapLogger(LeafSystem):
             raise TypeError(f"input port 'status': expected an object with an 'events' attribute, got {type(status).__name__}")
         return tuple(status.events)
 
+    @timed_callback
     def _RecordEvents(self, context: Context, state: State) -> EventStatus:
         state.get_mutable_abstract_state(int(self._events_logged)).set_value(len(self._events(context)))
         return EventStatus.Succeeded()
@@ -125,6 +127,7 @@ class McapLogger(LeafSystem):
         self._last_time = t
         return self._writer
 
+    @timed_callback
     def _Publish(self, context: Context) -> EventStatus:
         t = context.get_time()
         writer = self._open(t)

@@ -22,6 +22,7 @@ from oc_drake.observation import (
 )
 from oc_drake.policy.model import ExportedPolicy
 from oc_drake.state import ObjectStates, RobotSnapshot
+from oc_drake.systems.profiling import timed_callback
 from oc_drake.systems.values import expect
 from oc_drake.timing import CONTROL_PERIOD_S
 
@@ -78,6 +79,7 @@ class PolicyExecutor(LeafSystem):
         pose = objects.pose(self._active)
         return ObjectPose(pose[:3], pose[3:], self._half[self._active], np.array(1.0))
 
+    @timed_callback
     def _Update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         robot = expect(self.robot_input.Eval(context), RobotSnapshot, "robot")
         objects = expect(self.objects_input.Eval(context), ObjectStates, "objects")

@@ -31,7 +31,11 @@ def test_every_meta_skill_runs_with_the_kinematic_executor(skill, tmp_path):
     assert n > 50 and log.contact_flow.values.shape == (n, 539) and log.objects.poses.shape[0] == n
     np.testing.assert_allclose(np.diff(log.robot.time), 0.02, atol=1e-9)  # one message per 50 Hz tick
     assert [e[2] for e in log.events][-1] == "task complete"
-    assert json.loads((tmp_path / "summary.json").read_text())["success"] is True
+    written = json.loads((tmp_path / "summary.json").read_text())
+    assert written["success"] is True
+    timing = written["systems_ms"]
+    assert set(timing) >= {"cf_gen", "contact_flow_sampler", "failure_monitor", "kinematic_executor", "mcap_logger"}
+    assert abs(timing["contact_flow_sampler"]["calls"] - n) <= 2 and timing["cf_gen"]["p95_ms"] >= 0
     assert (tmp_path / "replay.html").stat().st_size > 100_000
 
 
