@@ -53,6 +53,22 @@ def build_kinematic_loop(
 ) -> ClosedLoop:
     """The closed loop with the kinematic executor; every wire logged to ``log_path`` when given."""
     builder = DiagramBuilder()
+    ex = builder.AddSystem(KinematicExecutor(robot=robot_state_from_scene(scene), objects=object_states_from_scene(scene)))
+    ex.set_name("kinematic_executor")
+    planner, cf, sampler, mon = _add_planning(builder, scene, task, config, monitor, ex.robot_output, ex.objects_output)
+    builder.Connect(cf.plan_output, ex.plan_input)
+    logger = None
+    if log_path is not None:
+        logger = _add_logger(builder, log_path, ex.robot_output, ex.objects_output, cf, sampler, mon, None)
+    diagram = builder.Build()
+    diagram.set_name("oc_drake_kinematic_loop")
+    return ClosedLoop(diagram, planner, cf, sampler, mon, ex, logger)
+
+
+def _add_planning(  # type: ignore[no-untyped-def]
+    builder: DiagramBuilder, scene: SceneSpec, task: Task, config, monitor, robot_port, objects_port
+) -> tuple[TaskPlanner, CfGenSystem, ContactFlowSampler, FailureMonitorSystem]:
+    """CF-Gen, the sampler and the monitor, wired to each other and to the robot and object ports."""
     planner = TaskPlanner(scene, task, config)
     cf = builder.AddSystem(CfGenSystem(planner=planner))
     cf.set_name("cf_gen")
@@ -60,22 +76,14 @@ def build_kinematic_loop(
     sampler.set_name("contact_flow_sampler")
     mon = builder.AddSystem(FailureMonitorSystem(config=monitor))
     mon.set_name("failure_monitor")
-    ex = builder.AddSystem(KinematicExecutor(robot=robot_state_from_scene(scene), objects=object_states_from_scene(scene)))
-    ex.set_name("kinematic_executor")
-    builder.Connect(ex.robot_output, cf.robot_input)
-    builder.Connect(ex.objects_output, cf.objects_input)
-    builder.Connect(ex.robot_output, sampler.robot_input)
-    builder.Connect(ex.objects_output, mon.objects_input)
+    builder.Connect(robot_port, cf.robot_input)
+    builder.Connect(objects_port, cf.objects_input)
+    builder.Connect(robot_port, sampler.robot_input)
+    builder.Connect(objects_port, mon.objects_input)
     builder.Connect(cf.plan_output, sampler.plan_input)
     builder.Connect(cf.plan_output, mon.plan_input)
-    builder.Connect(cf.plan_output, ex.plan_input)
     builder.Connect(mon.replan_request_output, cf.replan_request_input)
-    logger = None
-    if log_path is not None:
-        logger = _add_logger(builder, log_path, ex.robot_output, ex.objects_output, cf, sampler, mon, None)
-    diagram = builder.Build()
-    diagram.set_name("oc_drake_kinematic_loop")
-    return ClosedLoop(diagram, planner, cf, sampler, mon, ex, logger)
+    return planner, cf, sampler, mon
 
 
 def _add_logger(builder: DiagramBuilder, path: Path, robot_port, objects_port, cf, sampler, mon, action_port) -> McapLogger:  # type: ignore[no-untyped-def]
@@ -123,23 +131,10 @@ def build_policy_loop(
     builder.Connect(plant.get_body_poses_output_port(), robot.body_poses_input)
     builder.Connect(plant.get_body_poses_output_port(), objects.body_poses_input)
     builder.Connect(plant.get_body_spatial_velocities_output_port(), objects.body_velocities_input)
-    planner = TaskPlanner(scene, task, config)
-    cf = builder.AddSystem(CfGenSystem(planner=planner))
-    cf.set_name("cf_gen")
-    sampler = builder.AddSystem(ContactFlowSampler())
-    sampler.set_name("contact_flow_sampler")
-    mon = builder.AddSystem(FailureMonitorSystem())
-    mon.set_name("failure_monitor")
+    planner, cf, sampler, mon = _add_planning(builder, scene, task, config, None, robot.robot_output, objects.objects_output)
     half = {o.name: np.array(o.half_extents) for o in scene.movable_objects}
     ex = builder.AddSystem(PolicyExecutor(checkpoint=checkpoint, half_extents=half, active_object=task.stages[0].object))
     ex.set_name("cf_track_policy")
-    builder.Connect(robot.robot_output, cf.robot_input)
-    builder.Connect(objects.objects_output, cf.objects_input)
-    builder.Connect(robot.robot_output, sampler.robot_input)
-    builder.Connect(objects.objects_output, mon.objects_input)
-    builder.Connect(cf.plan_output, sampler.plan_input)
-    builder.Connect(cf.plan_output, mon.plan_input)
-    builder.Connect(mon.replan_request_output, cf.replan_request_input)
     builder.Connect(sampler.contact_flow_output, ex.contact_flow_input)
     builder.Connect(robot.robot_output, ex.robot_input)
     builder.Connect(objects.objects_output, ex.objects_input)
