@@ -70,27 +70,25 @@ def run_task(
     simulator = Simulator(loop.diagram)
     if executor == "policy":
         loop.scene.set_initial_state(loop.scene.plant.GetMyContextFromRoot(simulator.get_mutable_context()))
-    profiler = timing()
-    timer = profiler.__enter__()
-    start = time.perf_counter()
-    simulator.Initialize()
-    context = simulator.get_context()
-    cf_context = loop.cf_gen.GetMyContextFromRoot(context)
-    done_at = None
-    bar = tqdm(total=None, desc="simulating", unit="s sim", disable=not progress, leave=False)
-    t = 0.0
-    while t < max_time_s - 1e-9:
-        step = min(CONTROL_PERIOD_S * 25, max_time_s - t)  # half a second of simulated time per step of the loop
-        t = round(t + step, 10)
-        simulator.AdvanceTo(t)
-        bar.update(step)
-        if loop.cf_gen.status(cf_context).done:
-            done_at = done_at if done_at is not None else t
-            if t - done_at >= SETTLE_S:
-                break
-    bar.close()
-    wall = time.perf_counter() - start
-    profiler.__exit__(None, None, None)
+    with timing() as timer:  # the timer is deactivated however the run ends
+        start = time.perf_counter()
+        simulator.Initialize()
+        context = simulator.get_context()
+        cf_context = loop.cf_gen.GetMyContextFromRoot(context)
+        done_at = None
+        bar = tqdm(total=None, desc="simulating", unit="s sim", disable=not progress, leave=False)
+        t = 0.0
+        while t < max_time_s - 1e-9:
+            step = min(CONTROL_PERIOD_S * 25, max_time_s - t)  # half a second of simulated time per step of the loop
+            t = round(t + step, 10)
+            simulator.AdvanceTo(t)
+            bar.update(step)
+            if loop.cf_gen.status(cf_context).done:
+                done_at = done_at if done_at is not None else t
+                if t - done_at >= SETTLE_S:
+                    break
+        bar.close()
+        wall = time.perf_counter() - start
     assert loop.logger is not None
     loop.logger.close()
     status = loop.cf_gen.status(cf_context)

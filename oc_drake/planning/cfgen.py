@@ -331,7 +331,6 @@ class CfGen:
     def _hands_keyframe(
         self,
         guess: Keyframe,
-        stance_xy: FloatArray,
         yaw: float,
         anchor: HandAnchor,
         *,
@@ -418,9 +417,7 @@ class CfGen:
                 )
                 self._crouch_cache = []  # no fallbacks while building the fallbacks
                 try:
-                    kf = self._hands_keyframe(
-                        kf, np.zeros(2), yaw, anchor, skill="crouch", phase="guess", object_pose=np.zeros(7)
-                    )
+                    kf = self._hands_keyframe(kf, yaw, anchor, skill="crouch", phase="guess", object_pose=np.zeros(7))
                     cache.append(kf)
                 except PlanningError:
                     break
@@ -509,14 +506,13 @@ class CfGen:
         stance_xy, yaw = anchor.stance, anchor.yaw
         pre = self._hands_keyframe(
             current,
-            stance_xy,
             yaw,
             anchor.offset(PRE_GRASP_CLEARANCE),
             skill=skill,
             phase="crouch_grasp",
             object_pose=object_pose,
         )
-        grasp = self._hands_keyframe(pre, stance_xy, yaw, anchor, skill=skill, phase="crouch_grasp", object_pose=object_pose)
+        grasp = self._hands_keyframe(pre, yaw, anchor, skill=skill, phase="crouch_grasp", object_pose=object_pose)
         phases += [Phase("crouch_grasp", pre, HANDS_OFF), Phase("crouch_grasp", grasp, HANDS_OFF)]
         # Lift: the palms (and the object between them) rise to the carry height, closer to the body.
         mid = (anchor.left_palm + anchor.right_palm) / 2
@@ -534,9 +530,7 @@ class CfGen:
             anchor.face_axis,
         )
         lifted_pose = np.concatenate([object_pose[:3] + shift, object_pose[3:]])
-        lift = self._hands_keyframe(
-            grasp, stance_xy, yaw, lift_anchor, skill=skill, phase="lift", object_pose=lifted_pose, upright=True
-        )
+        lift = self._hands_keyframe(grasp, yaw, lift_anchor, skill=skill, phase="lift", object_pose=lifted_pose, upright=True)
         phases.append(Phase("lift", lift, HANDS_ON))
         phases += self._transport_and_place(lift, obj, goal, lift_anchor, rel, crouch=grasp)
         return phases
@@ -582,7 +576,6 @@ class CfGen:
         alternatives = [crouch] if crouch is not None else []
         place = self._hands_keyframe(
             current,
-            stance_xy,
             yaw,
             place_anchor,
             skill=skill,
@@ -592,7 +585,7 @@ class CfGen:
         )
         phases.append(Phase("crouch_place", place, HANDS_ON))
         release = self._hands_keyframe(
-            place, stance_xy, yaw, place_anchor.offset(PRE_GRASP_CLEARANCE), skill=skill, phase="recover", object_pose=placed_pose
+            place, yaw, place_anchor.offset(PRE_GRASP_CLEARANCE), skill=skill, phase="recover", object_pose=placed_pose
         )
         stand = self._stand_keyframe(release, skill=skill, phase="recover", object_pose=placed_pose)
         phases += [Phase("recover", release, HANDS_OFF), Phase("recover", stand, HANDS_OFF)]
@@ -638,15 +631,12 @@ class CfGen:
         return between and lifted
 
     def _carry_from_held(self, start: Keyframe, obj: ObjectGeometry, goal: Goal) -> list[Phase]:
-        palms_fk = ForwardKinematics((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))
-        p, R = palms_fk(start.pelvis_position, start.pelvis_quaternion, start.joint_positions)
-        left = p[0] + R[0] @ g1.HAND_PALM_POINT[g1.LEFT_HAND_BODY]
-        right = p[1] + R[1] @ g1.HAND_PALM_POINT[g1.RIGHT_HAND_BODY]
+        left, right = self._palms(start)
         yaw = _yaw_of_quat(start.pelvis_quaternion)
         approach = np.array([np.cos(yaw), np.sin(yaw)])
         lateral = left - right
         lateral[2] = 0.0
-        n = lateral / max(np.linalg.norm(lateral), 1e-9)
+        n = lateral / max(float(np.linalg.norm(lateral)), 1e-9)
         held = HandAnchor(approach, start.pelvis_position[:2], left, right, -n, n, -1)
         rel = start.object_poses[0, :3] - (left + right) / 2
         return self._transport_and_place(start, obj, goal, held, rel)
@@ -668,7 +658,6 @@ class CfGen:
         hands = HandAnchor(anchor.direction, anchor.contact_stance, anchor.left_palm, anchor.right_palm, normal, normal, -1)
         pre = self._hands_keyframe(
             current,
-            anchor.contact_stance,
             yaw,
             hands.offset(PRE_GRASP_CLEARANCE),
             skill=skill,
@@ -678,12 +667,10 @@ class CfGen:
         # Push walking upright when the hands allow it: a crouched, pitched pelvis leaves the legs little reach.
         try:
             contact = self._hands_keyframe(
-                pre, anchor.contact_stance, yaw, hands, skill=skill, phase="crouch_contact", object_pose=object_pose, upright=True
+                pre, yaw, hands, skill=skill, phase="crouch_contact", object_pose=object_pose, upright=True
             )
         except PlanningError:
-            contact = self._hands_keyframe(
-                pre, anchor.contact_stance, yaw, hands, skill=skill, phase="crouch_contact", object_pose=object_pose
-            )
+            contact = self._hands_keyframe(pre, yaw, hands, skill=skill, phase="crouch_contact", object_pose=object_pose)
         phases += [Phase("crouch_contact", pre, HANDS_OFF), Phase("crouch_contact", contact, HANDS_ON)]
         current = contact
         pelvis = contact.pelvis_position[:2].copy()
@@ -715,7 +702,6 @@ class CfGen:
         )
         release = self._hands_keyframe(
             current,
-            current.pelvis_position[:2],
             yaw,
             release_anchor.offset(0.08),
             skill=skill,
