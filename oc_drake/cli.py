@@ -94,8 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "Run a meta-skill or chaining task from a random scene (--seed N) in the closed-loop diagram until it "
             "completes. Writes log.mcap (every wire, Foxglove-readable), replay.html, summary.json and scene.yaml into "
-            "--out. Executors: kinematic (the plan played back, no physics) and policy (the physical plant driven by an exported "
-            "actor, --checkpoint F.pt2) run today; assisted is not built yet."
+            "--out. Executors: kinematic (the plan played back, no physics), assisted (the physical plant: joint PD on the plan "
+            "plus a bounded pelvis wrench, whose impulse the summary reports) and policy (the plant driven by an exported "
+            "actor, --checkpoint F.pt2)."
         ),
     )
     run.add_argument("--task", required=True, choices=list(_SKILLS + _CHAINS), help="a meta-skill or a chaining task")
@@ -107,6 +108,28 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=_positive_float, default=900.0, help="simulated seconds at most (default 900)")
     run.add_argument("--out", type=Path, required=True, help="output folder")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument(
+        "--meshcat", action="store_true", help="draw the physical loop live in Meshcat (prints the URL; runs at real time)"
+    )
+    run.add_argument(
+        "--disturb",
+        choices=["drop", "offset"],
+        help="drop: the carried object falls mid-transport; offset: the object moves up to 10 cm / 90 deg after the first plan",
+    )
+
+    diagram = sub.add_parser(
+        "diagram",
+        help="render the closed-loop diagram to SVG (and its Graphviz DOT text)",
+        description=(
+            "Build the closed loop `oc-drake run` would build for --task/--executor/--seed and write it to --out (.svg), "
+            "with the DOT text next to it (.dot). Graphviz's dot renders the SVG when it is on PATH; otherwise oc_drake's "
+            "own layered layout does (Graphviz is not a PyPI package)."
+        ),
+    )
+    diagram.add_argument("--task", default="carry-box", choices=list(_SKILLS + _CHAINS), help="default carry-box")
+    diagram.add_argument("--executor", default="assisted", choices=["kinematic", "assisted", "policy"], help="default assisted")
+    diagram.add_argument("--seed", type=int, default=0, help="the random scene (default 0)")
+    diagram.add_argument("--out", type=Path, default=Path("diagram.svg"), help="the SVG to write (default diagram.svg)")
 
     layout = sub.add_parser(
         "layout",
@@ -131,11 +154,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "name",
-        choices=["sampler", "plan"],
-        help="sampler: contact flow + observation per tick; plan: CF-Gen plan times per skill",
+        choices=["sampler", "plan", "loop"],
+        help=(
+            "sampler: contact flow + observation per tick; plan: CF-Gen plan times per skill; "
+            "loop: the assisted closed loop's realtime factor against the bare plant"
+        ),
     )
     bench.add_argument("--json", action="store_true", help="print one JSON object")
-    bench.add_argument("--repeat", type=_positive_int, default=15, help="timing rounds (default 15)")
+    bench.add_argument("--repeat", type=_positive_int, help="timing rounds (default: 15 for sampler and plan, 3 for loop)")
     return parser
 
 
@@ -161,7 +187,8 @@ def _bench(args: argparse.Namespace) -> int:
     import importlib
     import json
 
-    result = importlib.import_module(f"benchmarks.{args.name}").run(repeat=args.repeat)
+    module = importlib.import_module(f"benchmarks.{args.name}")
+    result = module.run() if args.repeat is None else module.run(repeat=args.repeat)
     if args.json:
         print(json.dumps(result))
     else:
@@ -283,6 +310,46 @@ def _write_plan(args: argparse.Namespace, scene, reference, name: str, extra: di
     return 0
 
 
+def _scenario(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    """The scene and task of ``--task`` and ``--seed``."""
+    if args.task in _CHAINS:
+        from oc_drake.tasks.chains import chain_scenario
+
+        return chain_scenario(args.task, args.seed)
+    from oc_drake.planning.scenarios import random_scenario
+    from oc_drake.tasks.stages import single_skill_task
+
+    scene, goal = random_scenario(args.task, args.seed)
+    return scene, single_skill_task(goal)
+
+
+def _diagram(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from oc_drake.diagram_svg import write_diagram
+    from oc_drake.errors import InvalidSceneError
+    from oc_drake.systems.closed_loop import build_assisted_loop, build_kinematic_loop, build_policy_loop
+
+    if args.out.suffix != ".svg":
+        raise InvalidSceneError("--out", f"must end in .svg, got {str(args.out)!r}")
+    scene, task = _scenario(args)
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "log.mcap"  # the logger is part of the loop a run builds
+        if args.executor == "kinematic":
+            loop = build_kinematic_loop(scene, task, log_path=log)
+        elif args.executor == "assisted":
+            loop = build_assisted_loop(scene, task, log_path=log)
+        else:
+            from oc_drake.policy.model import random_checkpoint
+
+            loop = build_policy_loop(scene, task, checkpoint=random_checkpoint(Path(tmp) / "random.pt2"), log_path=log)
+        write_diagram(loop.diagram, args.out)
+        if loop.logger is not None:
+            loop.logger.close()
+    print(f"wrote {args.out} and {args.out.with_suffix('.dot')}")
+    return 0
+
+
 def _run(args: argparse.Namespace) -> int:
     from oc_drake.run import run_task
 
@@ -296,6 +363,16 @@ def _run(args: argparse.Namespace) -> int:
 
         scene, goal = random_scenario(args.task, args.seed)
         task = single_skill_task(goal)
+    meshcat = None
+    if args.meshcat:
+        if args.executor == "kinematic":
+            from oc_drake.errors import InvalidSceneError
+
+            raise InvalidSceneError("--meshcat", "draws the plant, which the kinematic executor has none of; open replay.html")
+        from pydrake.geometry import StartMeshcat
+
+        meshcat = StartMeshcat()
+        print(f"Meshcat: {meshcat.web_url()}")
     summary = run_task(
         scene,
         task,
@@ -305,10 +382,13 @@ def _run(args: argparse.Namespace) -> int:
         checkpoint=args.checkpoint,
         max_time_s=args.duration,
         progress=not args.no_progress,
+        meshcat=meshcat,
+        disturb=args.disturb,
     )
     print(
         f"{'succeeded' if summary['success'] else 'FAILED'}: {summary['task']} with the {summary['executor']} executor, "
-        f"{summary['sim_time_s']:.1f} s simulated in {summary['wall_time_s']:.1f} s, {summary['replans']} replans"
+        f"{summary['sim_time_s']:.1f} s simulated in {summary['wall_time_s']:.1f} s, {summary['replans']} replans, "
+        f"final object error {summary['final_object_error_m'] * 100:.1f} cm, assist impulse {summary['assist_impulse_Ns']:.0f} N s"
     )
     print(summary["timing_table"])
     print(f"wrote {args.out / 'summary.json'}, {args.out / 'log.mcap'} and {args.out / 'replay.html'}")
@@ -361,6 +441,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _layout(args)
         if args.command == "run":
             return _run(args)
+        if args.command == "diagram":
+            return _diagram(args)
     except OcDrakeError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

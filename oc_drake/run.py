@@ -1,8 +1,9 @@
 """`oc-drake run`: a task in the closed-loop diagram, with its log, replay and summary.
 
-Built: the ``kinematic`` executor (the plan played back, no physics) and the ``policy``
-executor (the physical plant driven by an exported CF-Track actor; until training exists only
-random weights, so the robot falls). The ``assisted`` executor is the open part of issue 6.
+Executors: ``kinematic`` (the plan played back, no physics), ``assisted`` (the physical plant:
+joint PD on the plan with static feedforward plus a bounded pelvis wrench, whose impulse every
+summary reports) and ``policy`` (the plant driven by an exported CF-Track actor; until training
+exists only random weights, so the robot falls).
 """
 
 from __future__ import annotations
@@ -15,20 +16,35 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from tqdm import tqdm
 
+from oc_drake.assist import AssistGains
+from oc_drake.diagram_svg import write_diagram
+from oc_drake.disturb import (
+    DISTURBANCES,
+    DROP_AFTER_TRANSPORT_S,
+    OFFSET_AT_S,
+    Disturbance,
+    dropped_pose,
+    half_height,
+    offset_pose,
+    set_object_pose,
+)
 from oc_drake.errors import InvalidSceneError
 from oc_drake.logs import read_run_log
 from oc_drake.models.scene import SceneSpec
 from oc_drake.planning.output import replay_from_arrays
 from oc_drake.runs import write_json, write_scene
-from oc_drake.systems.closed_loop import build_kinematic_loop, build_policy_loop
+from oc_drake.systems.assisted_executor import AssistedExecutor
+from oc_drake.systems.closed_loop import ClosedLoop, build_assisted_loop, build_kinematic_loop, build_policy_loop
 from oc_drake.systems.profiling import timing
+from oc_drake.tasks.stages import objects_at_rest, robot_upright
 from oc_drake.tasks.task import Task
-from oc_drake.timing import CONTROL_PERIOD_S
 
 EXECUTORS = ("kinematic", "assisted", "policy")
-BUILT_EXECUTORS = ("kinematic", "policy")
+PHYSICAL_EXECUTORS = ("assisted", "policy")
 SETTLE_S = 0.5
 """Simulated time after the task completes, s."""
+CHUNK_S = 0.1
+"""Simulated time per `Simulator.AdvanceTo` call of the run loop (progress bar, disturbances, the end check), s."""
 
 
 def final_object_error(task: Task, objects_names: tuple[str, ...], poses: np.ndarray) -> float:
@@ -49,50 +65,94 @@ def run_task(
     checkpoint: Path | None = None,
     max_time_s: float = 900.0,
     progress: bool = True,
+    meshcat: Any = None,
+    disturb: str | None = None,
+    gains: AssistGains | None = None,
 ) -> dict[str, Any]:
-    """Run ``task`` until it completes (or ``max_time_s``), write ``log.mcap``, ``replay.html``, ``summary.json``."""
+    """Run ``task`` until it completes (or ``max_time_s``); write ``log.mcap``, ``replay.html``, ``summary.json``, ``diagram.svg``.
+
+    Args:
+        scene: the scene.
+        task: the task.
+        executor: ``kinematic``, ``assisted`` or ``policy``.
+        out_dir: where the files go (made if missing).
+        seed: the scene's seed (recorded; it also seeds ``disturb offset``).
+        checkpoint: the exported actor (``policy``).
+        max_time_s: simulated time at most, s.
+        progress: show a progress bar over simulated time.
+        meshcat: a `pydrake.geometry.Meshcat` to draw the physical loop in, live (run at real time), or ``None``.
+        disturb: ``drop`` or ``offset`` (`oc_drake.disturb`), or ``None``.
+        gains: the assisted executor's gains (`oc_drake.assist.AssistGains`).
+    """
     if executor not in EXECUTORS:
         raise InvalidSceneError("--executor", f"unknown executor {executor!r} (known: {', '.join(EXECUTORS)})")
-    if executor not in BUILT_EXECUTORS:
-        raise InvalidSceneError(
-            "--executor", f"the {executor!r} executor is not built yet; {', '.join(BUILT_EXECUTORS)} run today"
-        )
     if executor == "policy" and (checkpoint is None or not Path(checkpoint).is_file()):
         raise InvalidSceneError("--checkpoint", f"the policy executor needs an exported actor (.pt2), got {str(checkpoint)!r}")
+    if disturb is not None and disturb not in DISTURBANCES:
+        raise InvalidSceneError("--disturb", f"unknown disturbance {disturb!r} (known: {', '.join(DISTURBANCES)})")
+    if meshcat is not None and executor not in PHYSICAL_EXECUTORS:
+        raise InvalidSceneError(
+            "--meshcat", f"draws the plant's scene graph, which the {executor} executor has none of; open replay.html instead"
+        )
     out_dir.mkdir(parents=True, exist_ok=True)
     log_path = out_dir / "log.mcap"
-    loop: Any
+    loop: ClosedLoop
     if executor == "kinematic":
         loop = build_kinematic_loop(scene, task, log_path=log_path)
+    elif executor == "assisted":
+        loop = build_assisted_loop(scene, task, log_path=log_path, gains=gains, meshcat=meshcat)
     else:
         assert checkpoint is not None
-        loop = build_policy_loop(scene, task, checkpoint=checkpoint, log_path=log_path)
+        loop = build_policy_loop(scene, task, checkpoint=checkpoint, log_path=log_path, meshcat=meshcat)
     simulator = Simulator(loop.diagram)
-    if executor == "policy":
+    if loop.scene is not None:
         loop.scene.set_initial_state(loop.scene.plant.GetMyContextFromRoot(simulator.get_mutable_context()))
+    if meshcat is not None:
+        simulator.set_target_realtime_rate(1.0)
+    disturbances: list[Disturbance] = []
+    rng = np.random.default_rng(seed)
     with timing() as timer:  # the timer is deactivated however the run ends
         start = time.perf_counter()
+        if loop.visualizer is not None:
+            loop.visualizer.StartRecording()
         simulator.Initialize()
-        context = simulator.get_context()
+        context = simulator.get_mutable_context()
         cf_context = loop.cf_gen.GetMyContextFromRoot(context)
         done_at = None
-        bar = tqdm(total=None, desc="simulating", unit="s sim", disable=not progress, leave=False)
+        transport_since: float | None = None
+        bar = tqdm(total=round(max_time_s, 3), desc="simulating", unit="s sim", disable=not progress, leave=False)
         t = 0.0
         while t < max_time_s - 1e-9:
-            step = min(CONTROL_PERIOD_S * 25, max_time_s - t)  # half a second of simulated time per step of the loop
+            step = min(CHUNK_S, max_time_s - t)
+            if disturb == "offset" and not disturbances and t < OFFSET_AT_S <= t + step:
+                step = OFFSET_AT_S - t
             t = round(t + step, 10)
             simulator.AdvanceTo(t)
-            bar.update(step)
-            if loop.cf_gen.status(cf_context).done:
+            bar.update(round(step, 3))
+            status = loop.cf_gen.status(cf_context)
+            if disturb is not None and not disturbances:
+                transport_since = transport_since if transport_since is not None or status.last_phase != "transport" else t
+                due = (
+                    t >= OFFSET_AT_S
+                    if disturb == "offset"
+                    else transport_since is not None and t - transport_since >= DROP_AFTER_TRANSPORT_S
+                )
+                if due:
+                    disturbances.append(_disturb(disturb, loop, context, task, scene, t, rng))
+            if status.done:
                 done_at = done_at if done_at is not None else t
                 if t - done_at >= SETTLE_S:
                     break
         bar.close()
         wall = time.perf_counter() - start
+        if loop.visualizer is not None:
+            loop.visualizer.StopRecording()
+            loop.visualizer.PublishRecording()
     assert loop.logger is not None
     loop.logger.close()
     status = loop.cf_gen.status(cf_context)
     objects = loop.cf_gen.objects_input.Eval(cf_context)
+    robot = loop.cf_gen.robot_input.Eval(cf_context)
     log = read_run_log(log_path)
     replay_from_arrays(
         scene,
@@ -105,14 +165,24 @@ def run_task(
         out_dir / "replay.html",
     )
     sim_time = float(context.get_time())
+    impulse_f, impulse_t = (0.0, 0.0)
+    if isinstance(loop.executor, AssistedExecutor):
+        impulse_f, impulse_t = loop.executor.impulses(loop.executor.GetMyContextFromRoot(context))
     summary = {
         "task": task.name,
         "executor": executor,
         "seed": seed,
-        "success": bool(loop.planner.success(objects)),
+        "success": bool(loop.planner.task_success(objects, robot.state)),
+        "stages_complete": bool(loop.planner.success(objects)),
+        "objects_at_rest": objects_at_rest(objects, loop.planner.object_names),
+        "robot_upright": robot_upright(robot.state),
         "final_object_error_m": final_object_error(task, objects.names, objects.poses),
         "replans": status.replans,
-        "assist_impulse_Ns": 0.0,
+        "failed_plans": status.failed_plans,
+        "assist_impulse_Ns": impulse_f,
+        "assist_angular_impulse_Nms": impulse_t,
+        "mean_assist_force_N": impulse_f / sim_time if sim_time > 0 else 0.0,
+        "disturbances": [vars(d) for d in disturbances],
         "sim_time_s": sim_time,
         "wall_time_s": wall,
         "realtime_factor": sim_time / wall if wall > 0 else None,
@@ -122,4 +192,17 @@ def run_task(
     }
     write_json(out_dir / "summary.json", summary)
     write_scene(out_dir / "scene.yaml", scene)
+    write_diagram(loop.diagram, out_dir / "diagram.svg")
     return summary
+
+
+def _disturb(
+    kind: str, loop: ClosedLoop, context, task: Task, scene: SceneSpec, t: float, rng: np.random.Generator
+) -> Disturbance:  # type: ignore[no-untyped-def]
+    """Apply disturbance ``kind`` to the task's first object now."""
+    name = task.stages[0].object
+    objects = loop.cf_gen.objects_input.Eval(loop.cf_gen.GetMyContextFromRoot(context))
+    before = objects.pose(name).copy()
+    after = offset_pose(before, rng) if kind == "offset" else dropped_pose(before, half_height(scene, name))
+    set_object_pose(loop, context, name, after)
+    return Disturbance(kind, name, t, tuple(float(x) for x in before), tuple(float(x) for x in after))

@@ -160,3 +160,9 @@ def yaw_quaternion(yaw: ArrayLike) -> FloatArray:
     out[..., 0] = np.cos(yaw / 2)
     out[..., 3] = np.sin(yaw / 2)
     return out
+
+
+def quat_conjugate(q: ArrayLike) -> FloatArray:
+    """(..., 4) the conjugate (the inverse of a unit quaternion), (w, x, y, z)."""
+    q = np.asarray(q, dtype=np.float64)
+    return q * np.array([1.0, -1.0, -1.0, -1.0])

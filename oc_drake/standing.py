@@ -26,57 +26,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from oc_drake.kinematics import ForwardKinematics
 from oc_drake.models import g1
 from oc_drake.spatial import quat_to_rotation, yaw_of_rotation, yaw_rotation
 from oc_drake.state import RobotState
+from oc_drake.statics import center_of_mass_of, mass_model, static_torques
 
 FloatArray = NDArray[np.float64]
-GRAVITY = np.array([0.0, 0.0, -9.81])
-
-
-class _MassModel:
-    """Every massive link of the G1, its joint chain, for static torques."""
-
-    def __init__(self) -> None:
-        d = g1.g1_description()
-        self.links = [name for name, link in d.links.items() if link.inertial is not None and link.inertial.mass > 0]
-        self.fk = ForwardKinematics(self.links)
-        self.mass = np.array([d.links[n].inertial.mass for n in self.links])  # type: ignore[union-attr]
-        self.com = np.array([d.links[n].inertial.com for n in self.links])  # type: ignore[union-attr]
-        by_child = {j.child: j for j in d.joints}
-        # For each canonical joint: the link it moves and which links are distal to it.
-        self.joint_child = [d.joint(j).child for j in g1.JOINT_NAMES]
-        self.joint_fk = ForwardKinematics(self.joint_child)
-        self.axes = np.array([d.joint(j).axis for j in g1.JOINT_NAMES])
-        distal = np.zeros((g1.NUM_JOINTS, len(self.links)), dtype=bool)
-        for b, link in enumerate(self.links):
-            chain = link
-            while chain != d.root:
-                joint = by_child[chain]
-                if joint.name in g1.JOINT_INDEX:
-                    distal[g1.JOINT_INDEX[joint.name], b] = True
-                chain = joint.parent
-        self.distal = distal
-        self.total_mass = float(self.mass.sum())
-
-
-_MASS_MODEL: _MassModel | None = None
-
-
-def _mass_model() -> _MassModel:
-    global _MASS_MODEL
-    if _MASS_MODEL is None:
-        _MASS_MODEL = _MassModel()
-    return _MASS_MODEL
 
 
 def center_of_mass(state: RobotState) -> FloatArray:
     """(3,) whole-body centre of mass in the world, m."""
-    mm = _mass_model()
-    p, R = mm.fk(state.base_position, state.base_quaternion, state.joint_positions)
-    c = p + np.einsum("bij,bj->bi", R, mm.com)
-    return (mm.mass[:, None] * c).sum(0) / mm.total_mass
+    return center_of_mass_of(mass_model().pose(state.base_position, state.base_quaternion, state.joint_positions))
 
 
 def double_support_torques(joint_positions: FloatArray) -> FloatArray:
@@ -85,29 +45,13 @@ def double_support_torques(joint_positions: FloatArray) -> FloatArray:
     Each foot carries half the weight with its centre of pressure below the centre of mass
     along the heading and at the ankle sideways. Static: no velocities, pelvis level.
     """
-    mm = _mass_model()
-    base_p, base_q = np.zeros(3), np.array([1.0, 0, 0, 0])
-    p, R = mm.fk(base_p, base_q, joint_positions)
-    c = p + np.einsum("bij,bj->bi", R, mm.com)
-    com = (mm.mass[:, None] * c).sum(0) / mm.total_mass
-    pj, Rj = mm.joint_fk(base_p, base_q, joint_positions)
-    axes_w = np.einsum("jik,jk->ji", Rj, mm.axes)
-    foot_fk = ForwardKinematics((g1.LEFT_FOOT_BODY, g1.RIGHT_FOOT_BODY))
-    pf, _ = foot_fk(base_p, base_q, joint_positions)
-    sole_z = pf[:, 2].min() + g1.SOLE_Z
-    weight = mm.total_mass * 9.81
-    tau = np.zeros(g1.NUM_JOINTS)
-    for j in range(g1.NUM_JOINTS):
-        r = c[mm.distal[j]] - pj[j]
-        moment = np.cross(r, mm.mass[mm.distal[j], None] * GRAVITY).sum(0)
-        for side, foot in ((0, "left"), (1, "right")):
-            if g1.JOINT_NAMES[j].startswith(foot + "_") and not any(
-                k in g1.JOINT_NAMES[j] for k in ("shoulder", "elbow", "wrist")
-            ):
-                cop = np.array([com[0], pf[side, 1], sole_z])
-                moment = moment + np.cross(cop - pj[j], np.array([0.0, 0.0, weight / 2]))
-        tau[j] = -float(axes_w[j] @ moment)
-    return tau
+    mm = mass_model()
+    pose = mm.pose(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.asarray(joint_positions, dtype=np.float64))
+    com = center_of_mass_of(pose)
+    feet = pose.tracked_p[3:5]
+    sole_z = feet[:, 2].min() + g1.SOLE_Z
+    half_weight = np.array([0.0, 0.0, mm.total_mass * 9.81 / 2])
+    return static_torques(pose, [(3 + s, np.array([com[0], feet[s, 1], sole_z]), half_weight) for s in (0, 1)])
 
 
 @dataclass(frozen=True)

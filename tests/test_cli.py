@@ -274,5 +274,5 @@ def test_run_kinematic_writes_summary_log_and_replay(tmp_path):
     ):
         assert key in summary
     assert summary["success"] is True and (tmp_path / "log.mcap").exists() and (tmp_path / "replay.html").exists()
-    r = _run("run", "--task", "carry-box", "--executor", "assisted", "--seed", "0", "--out", str(tmp_path / "a"))
-    assert r.returncode == 2 and r.stderr.startswith("error: --executor: the 'assisted' executor is not built yet")
+    r = _run("run", "--task", "carry-box", "--executor", "kinematic", "--seed", "0", "--meshcat", "--out", str(tmp_path / "a"))
+    assert r.returncode == 2 and r.stderr.startswith("error: --meshcat: draws the plant"), r.stderr

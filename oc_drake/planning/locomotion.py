@@ -32,6 +32,7 @@ from oc_drake.planning.legs import SIDES, foot_pose, rotation_log, solve_leg
 from oc_drake.reference import Keyframe, Phase
 from oc_drake.spatial import (
     axis_angle_to_rotation,
+    quat_conjugate,
     quat_multiply,
     quat_to_rotation,
     yaw_of_rotation,
@@ -306,10 +307,6 @@ def _interpolate_rotation(R_a: FloatArray, R_b: FloatArray, alpha: float) -> Flo
     return R_a @ axis_angle_to_rotation(v / angle, alpha * angle)
 
 
-def _conjugate(q: FloatArray) -> FloatArray:
-    return np.array([q[0], -q[1], -q[2], -q[3]])
-
-
 def walk_phases(
     start: Keyframe,
     start_feet: tuple[FloatArray, FloatArray],
@@ -390,7 +387,7 @@ def walk_phases(
     # Carried objects: their pose in the start pelvis frame, (position, quaternion).
     objects_start = np.array(start.object_poses, dtype=np.float64).reshape(m, 7)
     p_PO = (objects_start[:, :3] - start.pelvis_position) @ R_start
-    q_PO = quat_multiply(_conjugate(quat_start), objects_start[:, 3:])
+    q_PO = quat_multiply(quat_conjugate(quat_start), objects_start[:, 3:])
 
     def keyframe(xy: FloatArray, yaw: float, q_guess: FloatArray, index: int, what: str) -> Keyframe:
         position = np.array([xy[0], xy[1], height])

@@ -8,6 +8,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, EventStatus, LeafSystem, State
 
+from oc_drake.errors import PlanningError
 from oc_drake.monitor import object_deviation
 from oc_drake.plan import Plan
 from oc_drake.reference import Keyframe, hold_reference
@@ -19,6 +20,8 @@ from oc_drake.tasks.stages import TaskPlanner
 from oc_drake.timing import CONTROL_PERIOD_S
 
 PHASE_CHECK_DEVIATION = 0.05
+REPLAN_RETRY_TICKS = 25
+"""Ticks (0.5 s) to wait after a replan fails before trying again (a CF-Gen plan costs about 0.2 s of wall time)."""
 """At a phase boundary, an object this far (m-equivalent) from its predicted pose triggers a replan."""
 
 
@@ -32,6 +35,9 @@ class CfGenStatus:
         replans: how many times a plan was replaced for a failure (not for a completed stage).
         last_phase: the phase label at the previous tick.
         events: (tick, text) of every plan, stage change and replan, for logs.
+        failed_plans: how many replans (or next-stage plans) raised `PlanningError`; the
+            current plan is kept and the planner tries again `REPLAN_RETRY_TICKS` later.
+        retry_tick: the first tick at which a failed plan may be tried again.
     """
 
     stage: int = 0
@@ -39,6 +45,8 @@ class CfGenStatus:
     replans: int = 0
     last_phase: str = ""
     events: tuple[tuple[int, str], ...] = ()
+    failed_plans: int = 0
+    retry_tick: int = -1
 
     @property
     def done(self) -> bool:
@@ -120,7 +128,8 @@ class CfGenSystem(LeafSystem):
             )
             return Plan(hold, tick), replace(status, stage=-1, events=status.events + ((tick, "task complete"),))
         reference = self._planner.plan_stage(stage, robot.state, objects, replan=replan)
-        status = CfGenStatus(
+        status = replace(
+            status,
             stage=stage,
             reached=max(status.reached, stage),
             replans=status.replans + (1 if replan else 0),
@@ -154,24 +163,46 @@ class CfGenSystem(LeafSystem):
         ref = plan.reference
         if status.done:
             stage = self._planner.current_stage(objects, status.reached)
-            if stage is not None:  # something was knocked over after the task ended
-                undone, status = self._start_stage(tick, robot, objects, status, "replan: task undone", replan=True)
+            if stage is not None and tick >= status.retry_tick:  # something was knocked over after the task ended
+                try:
+                    undone, status = self._start_stage(tick, robot, objects, status, "replan: task undone", replan=True)
+                except PlanningError as e:
+                    undone, status = None, self._failed(status, tick, e)
                 self._set(state, undone, status)
             return EventStatus.Succeeded()
         phase = ref.phase_name(frame)
         new: Plan | None = None
-        if frame >= ref.num_frames - 1:
-            new, status = self._start_stage(tick, robot, objects, status, "next", replan=False)
-        elif self.replan_request_input.Eval(context)[0] > 0.5 and tick > plan.start_tick:
-            new, status = self._start_stage(tick, robot, objects, status, "replan: monitor request", replan=True)
-        elif phase != status.last_phase and frame > 0:
-            predicted = ref.object_poses[frame]
-            observed = np.array([objects.pose(n) for n in ref.object_names])
-            if len(observed) and float(np.max(object_deviation(observed, predicted, 0.25))) > PHASE_CHECK_DEVIATION:
-                new, status = self._start_stage(
-                    tick, robot, objects, status, f"replan: object off-plan after {status.last_phase}", replan=True
-                )
-            else:
-                status = replace(status, last_phase=phase)
+        try:
+            if tick < status.retry_tick:
+                pass  # a plan failed a moment ago: keep tracking the current one until the retry tick
+            elif frame >= ref.num_frames - 1:
+                new, status = self._start_stage(tick, robot, objects, status, "next", replan=False)
+            elif self.replan_request_input.Eval(context)[0] > 0.5 and tick > plan.start_tick:
+                new, status = self._start_stage(tick, robot, objects, status, "replan: monitor request", replan=True)
+            elif phase != status.last_phase and frame > 0:
+                predicted = ref.object_poses[frame]
+                observed = np.array([objects.pose(n) for n in ref.object_names])
+                if len(observed) and float(np.max(object_deviation(observed, predicted, 0.25))) > PHASE_CHECK_DEVIATION:
+                    new, status = self._start_stage(
+                        tick, robot, objects, status, f"replan: object off-plan after {status.last_phase}", replan=True
+                    )
+                else:
+                    status = replace(status, last_phase=phase)
+        except PlanningError as e:
+            # The robot is where physics put it, and CF-Gen could not plan from there: say so in
+            # the events, keep the current plan (the sampler holds its last frame when it ends),
+            # and try again a little later. The very first plan is not caught: a task that cannot
+            # be planned at all is the user's error (see `_Initialize`).
+            new, status = None, replace(self._failed(status, tick, e), last_phase=phase)
         self._set(state, new, status)
         return EventStatus.Succeeded()
+
+    @staticmethod
+    def _failed(status: CfGenStatus, tick: int, error: PlanningError) -> CfGenStatus:
+        """``status`` after a plan raised ``error`` at ``tick``: counted, logged, retried later."""
+        return replace(
+            status,
+            failed_plans=status.failed_plans + 1,
+            retry_tick=tick + REPLAN_RETRY_TICKS,
+            events=status.events + ((tick, f"plan failed: {error}"),),
+        )

@@ -1,8 +1,9 @@
 """The closed-loop diagram: CF-Gen, the contact-flow sampler, an executor, the failure monitor, the log.
 
-Built: `build_kinematic_loop` (the plan played back, no physics) and `build_policy_loop` (the
-physical plant driven by the CF-Track policy from a TorchScript checkpoint). The ``assisted``
-executor is the next step (issue 6).
+Three builders, one per executor in the CF-Track slot: `build_kinematic_loop` (the plan played
+back, no physics), `build_assisted_loop` (the physical plant, joint PD on the plan plus a
+bounded pelvis wrench) and `build_policy_loop` (the plant driven by the CF-Track policy from an
+exported checkpoint). Every system runs at 50 Hz from state outputs, so no loop is algebraic.
 """
 
 from __future__ import annotations
@@ -11,13 +12,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import Multiplexer
 
+from oc_drake.assist import AssistGains
 from oc_drake.models.drake_builder import DrakeScene, build_drake_scene
 from oc_drake.models.scene import SceneSpec
 from oc_drake.monitor import MonitorConfig
 from oc_drake.planning.cfgen import CfGenConfig, object_states_from_scene, robot_state_from_scene
+from oc_drake.systems.assisted_executor import AssistedExecutor
 from oc_drake.systems.cf_gen import CfGenSystem
 from oc_drake.systems.contact_flow_sampler import ContactFlowSampler
 from oc_drake.systems.failure_monitor import FailureMonitorSystem
@@ -39,8 +43,11 @@ class ClosedLoop:
     cf_gen: CfGenSystem
     sampler: ContactFlowSampler
     monitor: FailureMonitorSystem
-    executor: KinematicExecutor
+    executor: KinematicExecutor | PolicyExecutor | AssistedExecutor
     logger: McapLogger | None
+    scene: DrakeScene | None = None
+    """The plant and scene graph (physical loops only)."""
+    visualizer: MeshcatVisualizer | None = None
 
 
 def build_kinematic_loop(
@@ -103,25 +110,45 @@ def _add_logger(builder: DiagramBuilder, path: Path, robot_port, objects_port, c
     return logger
 
 
-@dataclass
-class PolicyLoop:
-    """The physical closed loop with the policy executor."""
-
-    diagram: Diagram
-    planner: TaskPlanner
-    cf_gen: CfGenSystem
-    sampler: ContactFlowSampler
-    monitor: FailureMonitorSystem
-    executor: PolicyExecutor
-    scene: DrakeScene
-    logger: McapLogger | None
-
-
 def build_policy_loop(
-    scene: SceneSpec, task: Task, *, checkpoint: Path, log_path: Path | None = None, config: CfGenConfig | None = None
-) -> PolicyLoop:
+    scene: SceneSpec,
+    task: Task,
+    *,
+    checkpoint: Path,
+    log_path: Path | None = None,
+    config: CfGenConfig | None = None,
+    meshcat: Meshcat | None = None,
+) -> ClosedLoop:
     """The plant (robot and objects, PD actuators, 0.005 s) driven by the CF-Track policy in the closed loop."""
-    drake = build_drake_scene(scene, visual=False)
+    return _build_physical_loop(scene, task, "policy", checkpoint=checkpoint, log_path=log_path, config=config, meshcat=meshcat)
+
+
+def build_assisted_loop(
+    scene: SceneSpec,
+    task: Task,
+    *,
+    log_path: Path | None = None,
+    config: CfGenConfig | None = None,
+    gains: AssistGains | None = None,
+    meshcat: Meshcat | None = None,
+) -> ClosedLoop:
+    """The plant driven by the assisted executor: joint PD on the plan plus a bounded pelvis wrench."""
+    return _build_physical_loop(scene, task, "assisted", gains=gains, log_path=log_path, config=config, meshcat=meshcat)
+
+
+def _build_physical_loop(  # type: ignore[no-untyped-def]
+    scene: SceneSpec,
+    task: Task,
+    kind: str,
+    *,
+    log_path: Path | None,
+    config: CfGenConfig | None,
+    meshcat: Meshcat | None,
+    checkpoint: Path | None = None,
+    gains: AssistGains | None = None,
+) -> ClosedLoop:
+    """The plant, its state readers, the planning half and an executor of ``kind`` (``policy`` or ``assisted``)."""
+    drake = build_drake_scene(scene, visual=meshcat is not None)
     builder, plant = drake.builder, drake.plant
     robot = builder.AddSystem(RobotStateSystem(plant=plant, robot=drake.robot))
     robot.set_name("robot_state")
@@ -132,16 +159,39 @@ def build_policy_loop(
     builder.Connect(plant.get_body_poses_output_port(), objects.body_poses_input)
     builder.Connect(plant.get_body_spatial_velocities_output_port(), objects.body_velocities_input)
     planner, cf, sampler, mon = _add_planning(builder, scene, task, config, None, robot.robot_output, objects.objects_output)
-    half = {o.name: np.array(o.half_extents) for o in scene.movable_objects}
-    ex = builder.AddSystem(PolicyExecutor(checkpoint=checkpoint, half_extents=half, active_object=task.stages[0].object))
-    ex.set_name("cf_track_policy")
-    builder.Connect(sampler.contact_flow_output, ex.contact_flow_input)
-    builder.Connect(robot.robot_output, ex.robot_input)
-    builder.Connect(objects.objects_output, ex.objects_input)
+    ex: PolicyExecutor | AssistedExecutor
+    if kind == "policy":
+        assert checkpoint is not None
+        half = {o.name: np.array(o.half_extents) for o in scene.movable_objects}
+        ex = builder.AddSystem(PolicyExecutor(checkpoint=checkpoint, half_extents=half, active_object=task.stages[0].object))
+        ex.set_name("cf_track_policy")
+        builder.Connect(sampler.contact_flow_output, ex.contact_flow_input)
+        builder.Connect(robot.robot_output, ex.robot_input)
+        builder.Connect(objects.objects_output, ex.objects_input)
+        action = ex.action_output
+    else:
+        ex = builder.AddSystem(
+            AssistedExecutor(
+                plant=plant,
+                robot=drake.robot,
+                masses={o.name: o.mass for o in scene.movable_objects},
+                frictions={o.name: o.mu for o in scene.movable_objects},
+                initial_positions=scene.robot.joint_vector(),
+                gains=gains,
+            )
+        )
+        ex.set_name("assisted_executor")
+        builder.Connect(cf.plan_output, ex.plan_input)
+        builder.Connect(plant.get_state_output_port(), ex.plant_state_input)
+        builder.Connect(ex.pelvis_wrench_output, plant.get_applied_spatial_force_input_port())
+        action = ex.joint_targets_output
     builder.Connect(ex.desired_state_output, plant.get_desired_state_input_port(drake.robot))
     logger = None
     if log_path is not None:
-        logger = _add_logger(builder, log_path, robot.robot_output, objects.objects_output, cf, sampler, mon, ex.action_output)
+        logger = _add_logger(builder, log_path, robot.robot_output, objects.objects_output, cf, sampler, mon, action)
+    visualizer = None
+    if meshcat is not None:
+        visualizer = MeshcatVisualizer.AddToBuilder(builder, drake.scene_graph, meshcat, MeshcatVisualizerParams())
     diagram = builder.Build()
-    diagram.set_name("oc_drake_policy_loop")
-    return PolicyLoop(diagram, planner, cf, sampler, mon, ex, drake, logger)
+    diagram.set_name(f"oc_drake_{kind}_loop")
+    return ClosedLoop(diagram, planner, cf, sampler, mon, ex, logger, drake, visualizer)

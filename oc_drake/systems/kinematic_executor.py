@@ -9,11 +9,28 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, EventStatus, LeafSystem, State
 
 from oc_drake.plan import Plan
+from oc_drake.spatial import quat_conjugate, quat_multiply, quat_to_rotation
 from oc_drake.state import BodyPoses, ObjectStates, RobotSnapshot, RobotState
 from oc_drake.systems.contact_flow_sampler import control_tick
 from oc_drake.systems.profiling import timed_callback
 from oc_drake.systems.values import expect
 from oc_drake.timing import CONTROL_PERIOD_S
+
+
+def displaced(pose: np.ndarray, before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """``pose`` moved by the rigid displacement that takes ``before`` to ``after`` (all 7: position, quaternion).
+
+    ``pose`` equal to ``before`` gives ``after`` exactly; no displacement keeps ``pose`` bit for bit.
+    """
+    if np.array_equal(before, after):
+        return pose.copy()
+    if np.array_equal(pose, before):
+        return after.copy()
+    R_before, R_after = quat_to_rotation(before[3:]), quat_to_rotation(after[3:])
+    R_delta = R_after @ R_before.T
+    position = after[:3] + R_delta @ (pose[:3] - before[:3])
+    quaternion = quat_multiply(quat_multiply(after[3:], quat_conjugate(before[3:])), pose[3:])
+    return np.concatenate([position, quaternion / np.linalg.norm(quaternion)])
 
 
 @dataclass(frozen=True)
@@ -37,10 +54,13 @@ class KinematicExecutor(LeafSystem):
         - objects
 
     Every 20 ms the robot jumps to the plan's frame for the tick (zero velocities) and each
-    object the plan moves goes to its predicted pose: an object moves with the hands while the
-    plan has them in contact, and stays put otherwise, as the plan predicts. No physics: a
-    closed loop with this executor tests CF-Gen, the sampler, the monitor and the logs, never
-    the contact. Both outputs are state outputs (no direct feedthrough).
+    object moves by the displacement the plan predicts for it between the previous frame and
+    this one (an object moves with the hands while the plan has them in contact, and stays put
+    otherwise). Displacements, not poses: an object moved from outside (`set_object_pose`, a
+    disturbance) stays where it was put and is carried from there, so the monitor sees it
+    leave the plan. No physics: a closed loop with this executor tests CF-Gen, the sampler,
+    the monitor and the logs, never the contact. Both outputs are state outputs (no direct
+    feedthrough).
 
     Args:
         robot: the initial robot state.
@@ -68,6 +88,14 @@ class KinematicExecutor(LeafSystem):
             prerequisites_of_calc={self.abstract_state_ticket(self._state)},
         )
 
+    def set_object_pose(self, context: Context, name: str, pose: np.ndarray) -> None:
+        """Put object ``name`` at ``pose`` (7: position, quaternion) in ``context``, at rest (a disturbance)."""
+        current = self._current(context)
+        poses = current.objects.poses.copy()
+        poses[current.objects.names.index(name)] = pose
+        objects = ObjectStates(current.objects.names, poses, np.zeros_like(current.objects.velocities))
+        context.get_mutable_abstract_state(int(self._state)).set_value(KinematicState(current.robot, objects))
+
     def _current(self, context: Context) -> KinematicState:
         return context.get_abstract_state(int(self._state)).get_value()
 
@@ -86,8 +114,10 @@ class KinematicExecutor(LeafSystem):
         bodies = BodyPoses(ref.body_positions[k].copy(), ref.body_rotations[k].copy())
         objects = self._current(context).objects
         poses = objects.poses.copy()
-        for i, name in enumerate(ref.object_names):
-            poses[objects.names.index(name)] = ref.object_poses[k, i]
+        if k > 0:
+            for i, name in enumerate(ref.object_names):
+                j = objects.names.index(name)
+                poses[j] = displaced(poses[j], ref.object_poses[k - 1, i], ref.object_poses[k, i])
         new = KinematicState(RobotSnapshot(robot, bodies), ObjectStates(objects.names, poses, np.zeros_like(objects.velocities)))
         state.get_mutable_abstract_state(int(self._state)).set_value(new)
         return EventStatus.Succeeded()

@@ -7,7 +7,9 @@ Completion is defined here, in one place, and in ``docs/tasks.md``:
   target has a yaw, its heading within 15 degrees of it (a box's heading modulo 90 degrees).
 - push-suitcase, slide-box, kick-ball: the object's centre within the target's radius in x, y.
 
-A task succeeds when every stage is complete at once. `TaskPlanner.current_stage` is the first
+A task succeeds (`task_success`) when every stage is complete at once, every task object is at
+rest (speed below 5 cm/s and 0.5 rad/s) and the robot is upright (pelvis above 0.45 m, tilted
+less than 30 degrees). `TaskPlanner.current_stage` is the first
 stage that is not complete: after an earlier object was displaced (protocol III of the paper),
 that earlier stage is worked on again before the later ones.
 """
@@ -32,6 +34,15 @@ YAW_TOLERANCE_RAD = math.radians(15)
 """Heading tolerance of a pose target with a yaw, rad."""
 
 
+REST_SPEED_M_S = 0.05
+"""An object is at rest below this speed, m/s."""
+REST_ANGULAR_SPEED_RAD_S = 0.5
+"""... and below this angular speed, rad/s."""
+UPRIGHT_MIN_PELVIS_HEIGHT_M = 0.45
+"""The robot is upright with its pelvis above this height (a deep crouch is 0.5 m), m."""
+UPRIGHT_MAX_TILT_RAD = math.radians(30)
+"""... and its pelvis tilted less than this from vertical, rad."""
+
 KICK_GOAL_RADIUS = 0.6
 """A kicked ball counts as arrived within this distance of its target, m."""
 
@@ -44,6 +55,21 @@ def single_skill_task(goal: Goal) -> Task:
     else:
         target = Target("pose", xy, goal.yaw)
     return Task(goal.skill, "object_transfer", (Stage(goal.object, goal.skill, target, goal.support),))
+
+
+def robot_upright(robot: RobotState) -> bool:
+    """Whether the robot stands: pelvis above `UPRIGHT_MIN_PELVIS_HEIGHT_M`, tilt below `UPRIGHT_MAX_TILT_RAD`."""
+    tilt = math.acos(float(np.clip(quat_to_rotation(robot.base_quaternion)[2, 2], -1.0, 1.0)))
+    return float(robot.base_position[2]) > UPRIGHT_MIN_PELVIS_HEIGHT_M and tilt < UPRIGHT_MAX_TILT_RAD
+
+
+def objects_at_rest(objects: ObjectStates, names: tuple[str, ...]) -> bool:
+    """Whether every object in ``names`` moves slower than `REST_SPEED_M_S` and `REST_ANGULAR_SPEED_RAD_S`."""
+    for name in names:
+        v = objects.velocities[objects.names.index(name)]
+        if float(np.linalg.norm(v[:3])) >= REST_SPEED_M_S or float(np.linalg.norm(v[3:])) >= REST_ANGULAR_SPEED_RAD_S:
+            return False
+    return True
 
 
 def stage_goal(stage: Stage) -> Goal:
@@ -128,8 +154,12 @@ class TaskPlanner:
         return None
 
     def success(self, objects: ObjectStates) -> bool:
-        """Whether the task is done: every stage that counts at the end is complete."""
+        """Whether every stage that counts at the end is complete (the objects' poses only; see `task_success`)."""
         return self.current_stage(objects, reached=len(self.task.stages) - 1) is None
+
+    def task_success(self, objects: ObjectStates, robot: RobotState) -> bool:
+        """The task's success at the end of a run: `success`, the task's objects at rest, the robot upright."""
+        return self.success(objects) and objects_at_rest(objects, self.object_names) and robot_upright(robot)
 
     def plan_stage(self, index: int, robot: RobotState, objects: ObjectStates, *, replan: bool = False) -> Reference:
         """The reference of stage ``index`` from the current state, its object poses for every task object."""

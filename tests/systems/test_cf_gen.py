@@ -123,3 +123,32 @@ def test_stage_machine_skips_completed_stages_and_finishes():
     assert cf.plan_output.Eval(ctx).reference.phase_names == ("hold",)
     sim.AdvanceTo(0.1)
     assert [e[1] for e in cf.status(ctx).events].count("task complete") == 1
+
+
+def test_a_replan_that_cannot_be_planned_keeps_the_plan_and_retries_later(scenario, monkeypatch):
+    from oc_drake.errors import PlanningError
+    from oc_drake.systems.cf_gen import REPLAN_RETRY_TICKS
+
+    scene, goal, _ = scenario
+    planner = TaskPlanner(
+        scene, Task("carry", "object_transfer", (Stage(goal.object, goal.skill, Target("pose", goal.position)),))
+    )
+    diagram, cf = _diagram((scene, goal, planner), 1.0)  # the monitor asks for a replan at every tick
+    sim = Simulator(diagram)
+    sim.Initialize()
+    ctx = cf.GetMyContextFromRoot(sim.get_context())
+    first = cf.plan_output.Eval(ctx)
+
+    def refuse(*args, **kwargs):
+        if kwargs.get("replan"):
+            raise PlanningError("carry-box: phase lift: IK missed its hands targets by 9.9 cm")
+        raise AssertionError("only replans are expected here")
+
+    monkeypatch.setattr(planner, "plan_stage", refuse)
+    sim.AdvanceTo(0.05)  # ticks 1 and 2: the first fails, the second waits
+    status = cf.status(ctx)
+    assert status.failed_plans == 1 and status.replans == 0
+    assert status.events[-1][1].startswith("plan failed: carry-box: phase lift")
+    assert cf.plan_output.Eval(ctx) is first  # the robot keeps tracking the plan it had
+    sim.AdvanceTo(0.02 * (1 + REPLAN_RETRY_TICKS) + 0.005)  # the retry tick: tried again, failed again
+    assert cf.status(ctx).failed_plans == 2

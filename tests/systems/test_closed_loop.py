@@ -1,4 +1,4 @@
-"""The closed-loop diagram with the kinematic executor: every meta-skill and a chaining task run to success."""
+"""The closed-loop diagram: every meta-skill with the kinematic executor, disturbances, the assisted and policy executors."""
 
 from __future__ import annotations
 
@@ -51,12 +51,52 @@ def test_a_chaining_task_runs_stage_after_stage(tmp_path):
     )
 
 
-def test_unbuilt_executors_are_refused(tmp_path):
+def test_bad_run_options_are_refused(tmp_path):
     from oc_drake.errors import InvalidSceneError
 
     scene, task = _task("carry-box", 0)
-    with pytest.raises(InvalidSceneError, match="not built yet"):
-        run_task(scene, task, executor="assisted", out_dir=tmp_path, progress=False)
+    with pytest.raises(InvalidSceneError, match="--executor"):
+        run_task(scene, task, executor="teleport", out_dir=tmp_path, progress=False)
+    with pytest.raises(InvalidSceneError, match="--disturb"):
+        run_task(scene, task, executor="kinematic", disturb="earthquake", out_dir=tmp_path, progress=False)
+    with pytest.raises(InvalidSceneError, match="--meshcat"):
+        run_task(scene, task, executor="kinematic", meshcat=object(), out_dir=tmp_path, progress=False)
+
+
+@pytest.mark.parametrize("kind", ["drop", "offset"])
+def test_a_disturbed_carry_is_replanned_and_still_succeeds_kinematically(kind, tmp_path):
+    scene, task = _task("carry-box", 0)
+    summary = run_task(scene, task, executor="kinematic", out_dir=tmp_path, seed=0, disturb=kind, progress=False)
+    (hit,) = summary["disturbances"]
+    assert hit["kind"] == kind and hit["object"] == "box"
+    before, after = np.array(hit["pose_before"]), np.array(hit["pose_after"])
+    if kind == "drop":
+        assert before[2] > 0.4 and after[2] == pytest.approx(scene.object("box").half_extents[2])
+    else:
+        assert hit["time_s"] == pytest.approx(0.04)
+        assert 0 < np.linalg.norm(after[:2] - before[:2]) <= np.sqrt(2) * 0.1
+    replans = [e for e in summary["events"] if e[1].startswith("replan") and e[0] * 0.02 >= hit["time_s"]]
+    assert summary["replans"] >= 1 and replans, summary["events"]
+    assert summary["success"], summary
+
+
+def test_the_assisted_executor_walks_in_physics_with_a_bounded_assist(tmp_path):
+    from oc_drake.assist import AssistGains
+
+    scene, task = _task("carry-box", 0)
+    gains = AssistGains()
+    summary = run_task(scene, task, executor="assisted", out_dir=tmp_path, seed=0, max_time_s=3.0, progress=False, gains=gains)
+    assert summary["sim_time_s"] == pytest.approx(3.0)
+    assert summary["robot_upright"] is True and summary["success"] is False  # 3 s: still walking to the box
+    # The assist is used, and never more than its bounds allow.
+    assert 0.0 < summary["assist_impulse_Ns"] <= gains.max_force * 3.0
+    assert 0.0 < summary["assist_angular_impulse_Nms"] <= gains.max_torque * 3.0
+    assert summary["mean_assist_force_N"] == pytest.approx(summary["assist_impulse_Ns"] / 3.0)
+    log = read_run_log(tmp_path / "log.mcap")
+    # The robot stays on its feet at standing height while the plan shifts its weight and steps.
+    assert np.all(log.robot.base_position[:, 2] > 0.6)
+    assert (tmp_path / "diagram.svg").read_text().count("assisted_executor") >= 1
+    assert set(summary["systems_ms"]) >= {"assisted_executor", "cf_gen", "contact_flow_sampler"}
 
 
 def test_the_policy_executor_with_random_weights_runs_2s_in_physics(tmp_path):

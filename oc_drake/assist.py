@@ -1,0 +1,278 @@
+"""The assisted executor's controller, in numpy: joint PD targets with static feedforward, and a pelvis wrench.
+
+Until CF-Track is trained, the ``assisted`` executor makes the physical closed loop real:
+
+1. **Joints.** PD toward the planned joint positions and velocities, with a static
+   feedforward carried as an offset of the PD targets (``q* = q_plan + tau / kp``, as the
+   standing controller does, so Drake's and MuJoCo's PD inputs carry it). ``tau`` holds the
+   planned pose against gravity with the feet loaded as the plan's contacts say, and makes
+   the hands squeeze the object they hold: each palm presses with the normal force that
+   friction needs to carry the object's weight (times a safety factor) and lifts half of
+   it. These are torques the robot's own motors give; the G1's published gains are too soft
+   to hold a pose or a box without them (see `oc_drake.standing`, ``g1_facts.md``).
+2. **Pelvis wrench ("marionette").** A spring-damper force and torque on the pelvis toward
+   the planned pelvis pose, each clipped to a bound. This is the assist: no robot has it.
+   The executor integrates the force norm (N s) and the torque norm (N m s) and every run
+   reports them, so nobody mistakes the assisted loop for a controller that could run on
+   hardware.
+
+Objects move only through contact: nothing here touches them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from oc_drake.models import g1
+from oc_drake.reference import Reference
+from oc_drake.spatial import quat_to_rotation, yaw_of_rotation, yaw_rotation
+from oc_drake.statics import center_of_mass_of, mass_model, static_torques
+
+FloatArray = NDArray[np.float64]
+G = 9.81
+HAND_FRICTION = 0.8
+"""Friction coefficient of the rubber hands (`oc_drake.models.drake_builder`)."""
+
+
+@dataclass(frozen=True)
+class AssistGains:
+    """Gains and bounds of the assisted executor.
+
+    The wrench acts on the pelvis alone, whose own mass (3.8 kg) and inertia (0.01 kg m^2)
+    set how stiff an explicit servo may be: it runs at the physics rate (5 ms) and the
+    damping must keep ``kd h / m`` (and ``kd h / I``) well below 2, or the pelvis chatters
+    (at the 50 Hz control rate a 40 N m s/rad damping spun it at 4 rad/s, measured). So
+    the torque is weak and the force does the work.
+
+    Attributes:
+        kp_force: pelvis force per m of position error, N/m.
+        kd_force: per m/s of velocity error, N s/m.
+        max_force: bound on the force's norm, N (about 0.6 of the G1's weight by default).
+        kp_torque: pelvis torque per rad of orientation error, N m/rad.
+        kd_torque: per rad/s of angular-velocity error, N m s/rad.
+        max_torque: bound on the torque's norm, N m.
+        grip_safety: squeeze force over the least force friction needs to hold the object.
+        min_squeeze: the least squeeze per hand, N (a light object still needs a firm grip).
+        stiffness_scale: extra joint stiffness, as a multiple of each actuator's ``kp``,
+            added by the executor at the physics rate (`joint_servo_targets`). The published
+            gains give the arms a bandwidth of about 1 Hz under their own inertia: with them
+            alone the palms lagged the plan by 10 to 20 cm in a crouch (measured). No extra
+            damping: the actuators' own (implicit) damping stays, and explicit damping on a
+            wrist's 5 g m^2 would chatter at 5 ms.
+    """
+
+    kp_force: float = 2000.0
+    kd_force: float = 200.0
+    max_force: float = 200.0
+    kp_torque: float = 100.0
+    kd_torque: float = 2.0
+    max_torque: float = 40.0
+    grip_safety: float = 2.0
+    min_squeeze: float = 10.0
+    stiffness_scale: float = 3.0
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not (np.isfinite(value) and value >= 0.0):
+                raise ValueError(f"AssistGains.{name} must be finite and >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class AssistCommand:
+    """One tick of the assisted executor.
+
+    Attributes:
+        joint_targets: (29,) PD position targets (plan + feedforward / kp), rad.
+        joint_velocities: (29,) PD velocity targets (the plan's), rad/s.
+        feedforward: (29,) the static torques the targets carry, N m.
+        pelvis: (13,) the planned pelvis position (3), quaternion (4), linear and angular
+            velocity (3 + 3, world) at the tick: the target of `pelvis_wrench`.
+        squeeze: (2,) normal force each hand is set to press with (0 when not grasping), N.
+        grasped: the object the hands squeeze, or ``None``.
+    """
+
+    joint_targets: FloatArray
+    joint_velocities: FloatArray
+    feedforward: FloatArray
+    pelvis: FloatArray
+    squeeze: FloatArray
+    grasped: str | None
+
+
+def _clip_norm(v: FloatArray, bound: float) -> FloatArray:
+    n = float(np.linalg.norm(v))
+    return v * (bound / n) if n > bound else v
+
+
+def rotation_error(R_desired: FloatArray, R: FloatArray) -> FloatArray:
+    """(3,) the rotation vector, world frame, that turns ``R`` into ``R_desired``, rad."""
+    E = R_desired @ R.T
+    angle = float(np.arccos(np.clip((np.trace(E) - 1.0) / 2.0, -1.0, 1.0)))
+    axis = np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+    s = float(np.linalg.norm(axis))
+    if s < 1e-9:
+        if angle < 1.0:
+            return np.zeros(3)
+        M = (E + np.eye(3)) / 2.0  # a half turn: E = 2 a a^T - I
+        i = int(np.argmax(np.diag(M)))
+        return M[:, i] / np.sqrt(M[i, i]) * angle
+    return axis / s * angle
+
+
+def combined_friction(a: float, b: float) -> float:
+    """Drake's combination of two Coulomb coefficients, ``2ab / (a + b)``."""
+    return 2.0 * a * b / (a + b) if a + b > 0 else 0.0
+
+
+class AssistedController:
+    """The assisted executor's core: a reference frame and the measured state in, an `AssistCommand` out.
+
+    Args:
+        masses: object name -> mass, kg (the objects the hands may hold).
+        frictions: object name -> Coulomb friction coefficient.
+        gains: gains and bounds.
+    """
+
+    def __init__(self, masses: dict[str, float], frictions: dict[str, float], gains: AssistGains | None = None) -> None:
+        self.masses = dict(masses)
+        self.frictions = dict(frictions)
+        self.gains = gains or AssistGains()
+        self._mm = mass_model()
+
+    def grasped_object(self, ref: Reference, k: int, palms: FloatArray) -> str | None:
+        """The object both planned palms hold from opposite sides at frame ``k``, or ``None``."""
+        if not (ref.contacts[k, 0] and ref.contacts[k, 1]):
+            return None
+        span = palms[1] - palms[0]
+        length2 = float(span @ span)
+        if length2 < 1e-6:
+            return None
+        best, best_d = None, np.inf
+        for i, name in enumerate(ref.object_names):
+            if name not in self.masses:
+                continue
+            c = ref.object_poses[k, i, :3]
+            t = float((c - palms[0]) @ span) / length2
+            d = float(np.linalg.norm(palms[0] + t * span - c))
+            if 0.1 < t < 0.9 and d < best_d:
+                best, best_d = name, d
+        return best
+
+    def __call__(self, ref: Reference, k: int) -> AssistCommand:
+        """The command for reference frame ``k`` (clipped to the reference): it depends on the plan alone."""
+        k = int(np.clip(k, 0, ref.num_frames - 1))
+        k1 = min(k + 1, ref.num_frames - 1)
+        dt = ref.dt
+        q_plan = ref.joint_positions[k]
+        v_plan = (ref.joint_positions[k1] - q_plan) / dt
+        p_plan, quat_plan = ref.pelvis_position[k], ref.pelvis_quaternion[k]
+        pose = self._mm.pose(p_plan, quat_plan, q_plan)
+        palms = np.stack([pose.tracked_p[1 + h] + pose.tracked_R[1 + h] @ g1.HAND_PALM_POINT[b] for h, b in
+                          enumerate((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))])  # fmt: skip
+        forces: list[tuple[int, FloatArray, FloatArray]] = []
+        squeeze = np.zeros(2)
+        grasped = self.grasped_object(ref, k, palms)
+        carried = 0.0
+        if grasped is not None:
+            mass = self.masses[grasped]
+            mu = combined_friction(HAND_FRICTION, self.frictions[grasped])
+            normal = max(self.gains.min_squeeze, self.gains.grip_safety * mass * G / (2.0 * max(mu, 1e-3)))
+            n = palms[1] - palms[0]
+            n[2] = 0.0
+            n /= max(float(np.linalg.norm(n)), 1e-9)
+            lift = np.array([0.0, 0.0, mass * G / 2.0])
+            # The forces of the object on the hands: it pushes each palm outwards and pulls it down.
+            forces.append((1, palms[0], -(normal * n + lift)))
+            forces.append((2, palms[1], -(-normal * n + lift)))
+            squeeze[:] = normal
+            carried = mass
+        forces.extend(self._feet_forces(ref, k, pose, carried))
+        tau = static_torques(pose, forces)
+        targets = q_plan + tau / g1.KP
+        R_plan = quat_to_rotation(quat_plan)
+        w_plan = rotation_error(quat_to_rotation(ref.pelvis_quaternion[k1]), R_plan) / dt
+        pelvis = np.concatenate([p_plan, quat_plan, (ref.pelvis_position[k1] - p_plan) / dt, w_plan])
+        return AssistCommand(targets, v_plan, tau, pelvis, squeeze, grasped)
+
+    def _feet_forces(self, ref: Reference, k: int, pose, carried: float) -> list[tuple[int, FloatArray, FloatArray]]:  # type: ignore[no-untyped-def]
+        """The ground's push on the feet the plan has in contact, under the planned centre of mass."""
+        on = ref.contacts[k, 2:4]
+        if not on.any():
+            return []
+        com = center_of_mass_of(pose)
+        feet = pose.tracked_p[3:5]
+        R_yaw = yaw_rotation(float(yaw_of_rotation(pose.tracked_R[0])))
+        weight = (self._mm.total_mass + carried) * G
+        if on.all():
+            # Split the weight by where the centre of mass lies between the feet (sideways).
+            across = R_yaw.T @ (feet[1] - feet[0])
+            rel = R_yaw.T @ (com - feet[0])
+            share_right = float(np.clip(rel[1] / across[1], 0.0, 1.0)) if abs(across[1]) > 1e-3 else 0.5
+            shares = np.array([1.0 - share_right, share_right])
+        else:
+            shares = on.astype(float)
+        out = []
+        for s in (0, 1):
+            if shares[s] <= 0.0:
+                continue
+            local = R_yaw.T @ (com - feet[s])
+            # The centre of pressure under the centre of mass, kept inside the sole.
+            cop_local = np.array([np.clip(local[0], -0.05, 0.10), 0.0 if on.all() else np.clip(local[1], -0.03, 0.03), 0.0])
+            cop = feet[s] + R_yaw @ cop_local
+            cop[2] = feet[s, 2] + g1.SOLE_Z
+            out.append((3 + s, cop, np.array([0.0, 0.0, shares[s] * weight])))
+        return out
+
+
+def joint_servo_targets(
+    command: AssistCommand | FloatArray, elapsed_s: float, joint_positions: FloatArray, gains: AssistGains
+) -> FloatArray:
+    """(29,) PD position targets now: the plan moved on by ``elapsed_s``, the feedforward, the extra stiffness.
+
+    Args:
+        command: an `AssistCommand`, or its packed form (`pack_joint_command`).
+        elapsed_s: time since the command was made, s.
+        joint_positions: (29,) measured, rad.
+        gains: gains (``stiffness_scale``).
+    """
+    packed = pack_joint_command(command) if isinstance(command, AssistCommand) else command
+    n = g1.NUM_JOINTS
+    q_plan = packed[n : 2 * n] + packed[2 * n : 3 * n] * elapsed_s
+    return q_plan + packed[3 * n : 4 * n] / g1.KP + gains.stiffness_scale * (q_plan - joint_positions)
+
+
+def pack_joint_command(command: AssistCommand) -> FloatArray:
+    """(116,) what the physics-rate servo needs of a command: targets, plan positions, plan velocities, feedforward."""
+    q_plan = command.joint_targets - command.feedforward / g1.KP
+    return np.concatenate([command.joint_targets, q_plan, command.joint_velocities, command.feedforward])
+
+
+def pelvis_wrench(
+    target: FloatArray,
+    elapsed_s: float,
+    position: FloatArray,
+    quaternion: FloatArray,
+    linear_velocity: FloatArray,
+    angular_velocity: FloatArray,
+    gains: AssistGains,
+) -> tuple[FloatArray, FloatArray]:
+    """The clipped spring-damper force and torque (world) on the pelvis toward its planned pose.
+
+    Args:
+        target: (13,) `AssistCommand.pelvis`, set ``elapsed_s`` ago (the target moves on at
+            its planned velocity in between).
+        elapsed_s: time since the target was set, s.
+        position: (3,) the pelvis now, world, m.
+        quaternion: (4,) its orientation (w, x, y, z).
+        linear_velocity: (3,) world, m/s.
+        angular_velocity: (3,) world, rad/s.
+        gains: gains and bounds.
+    """
+    p_t = target[0:3] + target[7:10] * elapsed_s
+    force = gains.kp_force * (p_t - position) + gains.kd_force * (target[7:10] - linear_velocity)
+    err = rotation_error(quat_to_rotation(target[3:7]), quat_to_rotation(quaternion)) + target[10:13] * elapsed_s
+    torque = gains.kp_torque * err + gains.kd_torque * (target[10:13] - angular_velocity)
+    return _clip_norm(force, gains.max_force), _clip_norm(torque, gains.max_torque)

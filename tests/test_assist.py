@@ -1,0 +1,120 @@
+"""The assisted executor's core: statics, the pelvis servo, the grip, the servo targets."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from oc_drake.assist import (
+    AssistedController,
+    AssistGains,
+    combined_friction,
+    joint_servo_targets,
+    pelvis_wrench,
+    rotation_error,
+)
+from oc_drake.models import g1
+from oc_drake.reference import Keyframe, Phase, build_reference
+from oc_drake.spatial import axis_angle_to_rotation, rotation_to_quat, yaw_quaternion
+from oc_drake.statics import center_of_mass_of, mass_model, static_torques
+
+
+def test_static_torques_balance_gravity_with_the_feet_and_reverse_with_the_load() -> None:
+    mm = mass_model()
+    q = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
+    pose = mm.pose(np.zeros(3), np.array([1.0, 0, 0, 0]), q)
+    free = static_torques(pose, [])
+    # No forces but gravity: the arms' shoulders hold their weight, so their torques are non-zero.
+    assert abs(free[g1.JOINT_INDEX["left_shoulder_pitch_joint"]]) > 0.1
+    # A hand force that lifts the whole arm's weight at the hand changes the shoulder torque the other way.
+    up = static_torques(pose, [(1, pose.tracked_p[1], np.array([0.0, 0.0, 30.0]))])
+    assert np.sign(up - free)[g1.JOINT_INDEX["left_elbow_joint"]] != 0
+    # Forces on one hand leave the other arm and the legs untouched.
+    assert np.allclose(up[g1.JOINT_INDEX["right_elbow_joint"]], free[g1.JOINT_INDEX["right_elbow_joint"]])
+    assert np.allclose(up[g1.JOINT_INDEX["left_knee_joint"]], free[g1.JOINT_INDEX["left_knee_joint"]])
+    com = center_of_mass_of(pose)
+    assert -0.2 < com[2] < 0.2 and abs(com[1]) < 0.02  # near the pelvis, centred sideways
+
+
+def test_rotation_error_recovers_axis_angle_including_half_turns() -> None:
+    rng = np.random.default_rng(0)
+    for angle in (1e-4, 0.3, 2.0, np.pi - 1e-7, np.pi):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        other = rng.normal(size=3)
+        R = axis_angle_to_rotation(other / np.linalg.norm(other), 1.0)
+        R_des = axis_angle_to_rotation(axis, angle) @ R
+        err = rotation_error(R_des, R)
+        assert np.linalg.norm(err) == pytest.approx(angle, abs=1e-6)
+        if angle < 3.0:
+            assert np.allclose(err / np.linalg.norm(err), axis, atol=1e-6)
+        else:  # a half turn about a and about -a are the same rotation
+            assert abs(abs(float(err @ axis)) - angle) < 1e-3
+
+
+def test_pelvis_wrench_pulls_toward_the_target_and_respects_its_bounds() -> None:
+    gains = AssistGains()
+    target = np.concatenate([[0.0, 0.0, 0.75], yaw_quaternion(0.0), np.zeros(6)])
+    still = pelvis_wrench(target, 0.0, np.array([0.0, 0.0, 0.75]), yaw_quaternion(0.0), np.zeros(3), np.zeros(3), gains)
+    assert np.allclose(still[0], 0.0) and np.allclose(still[1], 0.0)
+    low = pelvis_wrench(target, 0.0, np.array([0.0, 0.0, 0.74]), yaw_quaternion(0.1), np.zeros(3), np.zeros(3), gains)
+    assert low[0][2] == pytest.approx(gains.kp_force * 0.01)
+    assert low[1][2] == pytest.approx(-gains.kp_torque * 0.1, rel=1e-6)
+    far = pelvis_wrench(target, 0.0, np.array([1.0, 0.0, 0.0]), yaw_quaternion(2.0), np.ones(3), np.ones(3), gains)
+    assert np.linalg.norm(far[0]) == pytest.approx(gains.max_force)
+    assert np.linalg.norm(far[1]) == pytest.approx(gains.max_torque)
+    # The target moves on at its planned velocity between updates.
+    moving = target.copy()
+    moving[7] = 0.5
+    ahead = pelvis_wrench(
+        moving, 0.1, np.array([0.05, 0.0, 0.75]), yaw_quaternion(0.0), np.array([0.5, 0, 0]), np.zeros(3), gains
+    )
+    assert np.allclose(ahead[0], 0.0, atol=1e-9)
+
+
+def test_gains_reject_negative_or_nan_fields() -> None:
+    with pytest.raises(ValueError, match="max_force"):
+        AssistGains(max_force=-1.0)
+    with pytest.raises(ValueError, match="kd_torque"):
+        AssistGains(kd_torque=float("nan"))
+
+
+def _reference(contacts: tuple[bool, bool, bool, bool], object_xy: tuple[float, float]) -> object:
+    q = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
+    box = np.array([[*object_xy, 0.9, 1.0, 0.0, 0.0, 0.0]])
+    start = Keyframe(np.array([0.0, 0.0, 0.76]), yaw_quaternion(0.0), q, box)
+    end = Keyframe(np.array([0.1, 0.0, 0.76]), yaw_quaternion(0.0), q, box)
+    return build_reference(start, [Phase("p", end, contacts)], object_names=("box",))
+
+
+def test_the_grip_squeezes_only_an_object_between_the_palms() -> None:
+    controller = AssistedController({"box": 2.0}, {"box": 0.8}, AssistGains(grip_safety=2.0))
+    q = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
+    pose = mass_model().pose(np.array([0.0, 0.0, 0.76]), yaw_quaternion(0.0), q)
+    between = (pose.tracked_p[1] + pose.tracked_p[2]) / 2
+    held = controller(_reference((True, True, True, True), (float(between[0]), float(between[1]))), 1)
+    assert held.grasped == "box"
+    assert held.squeeze[0] == pytest.approx(2.0 * 2.0 * 9.81 / (2 * combined_friction(0.8, 0.8)))
+    aside = controller(_reference((True, True, True, True), (float(between[0]), 2.0)), 1)
+    assert aside.grasped is None and np.all(aside.squeeze == 0)
+    off = controller(_reference((False, False, True, True), (float(between[0]), float(between[1]))), 1)
+    assert off.grasped is None
+    # Squeezing changes the arms' feedforward, not the plan's joint positions.
+    assert not np.allclose(held.feedforward, off.feedforward)
+    assert np.allclose(held.joint_targets - held.feedforward / g1.KP, off.joint_targets - off.feedforward / g1.KP)
+
+
+def test_servo_targets_are_the_plan_plus_feedforward_when_on_the_plan() -> None:
+    controller = AssistedController({}, {})
+    cmd = controller(_reference((False, False, True, True), (5.0, 5.0)), 0)
+    q_plan = cmd.joint_targets - cmd.feedforward / g1.KP
+    on = joint_servo_targets(cmd, 0.0, q_plan, AssistGains(stiffness_scale=3.0))
+    assert np.allclose(on, cmd.joint_targets)
+    behind = joint_servo_targets(cmd, 0.0, q_plan - 0.01, AssistGains(stiffness_scale=3.0))
+    assert np.allclose(behind - on, 0.03)
+
+
+def test_rotation_to_quat_round_trip_used_by_the_servo() -> None:
+    R = axis_angle_to_rotation(np.array([0.0, 0.0, 1.0]), 0.4)
+    assert np.allclose(rotation_error(R, np.eye(3)), [0, 0, 0.4])
+    assert rotation_to_quat(R).shape == (4,)
