@@ -33,6 +33,8 @@ from oc_drake.statics import center_of_mass_of, mass_model, static_torques
 
 FloatArray = NDArray[np.float64]
 G = 9.81
+ARM_JOINTS = np.array([any(k in n for k in ("shoulder", "elbow", "wrist")) for n in g1.JOINT_NAMES])
+"""(29,) which canonical joints belong to the arms."""
 HAND_FRICTION = 0.8
 """Friction coefficient of the rubber hands (`oc_drake.models.drake_builder`)."""
 
@@ -41,19 +43,28 @@ HAND_FRICTION = 0.8
 class AssistGains:
     """Gains and bounds of the assisted executor.
 
-    The wrench acts on the pelvis alone, whose own mass (3.8 kg) and inertia (0.01 kg m^2)
-    set how stiff an explicit servo may be: it runs at the physics rate (5 ms) and the
-    damping must keep ``kd h / m`` (and ``kd h / I``) well below 2, or the pelvis chatters
-    (at the 50 Hz control rate a 40 N m s/rad damping spun it at 4 rad/s, measured). So
-    the torque is weak and the force does the work.
+    The servo is explicit, at the physics rate (5 ms): its damping must keep ``kd h / m``
+    (and ``kd h / I``) well below 2 for the body it pushes, or that body chatters (at the
+    50 Hz control rate a 40 N m s/rad damping on the pelvis spun it at 4 rad/s, measured).
+    The pelvis alone is light (3.8 kg, 0.01 kg m^2), so:
+
+    - the force acts on the pelvis (``kd_force`` 200 N s/m: 0.26 of the bound);
+    - the tilt (pitch and roll) is corrected by a couple: a horizontal force on the torso
+      and its opposite on the pelvis, 0.4 m apart, which lets the tilt damping reach
+      hundreds of N m s/rad (the bound is ``2 m d^2 / h`` = 240 for the pelvis) where a
+      torque on the pelvis alone allows 4;
+    - the yaw (about the pelvis-to-torso axis, which a couple cannot turn) is a torque on
+      the pelvis, weak (``kd_yaw`` 2 N m s/rad).
 
     Attributes:
         kp_force: pelvis force per m of position error, N/m.
         kd_force: per m/s of velocity error, N s/m.
         max_force: bound on the force's norm, N (about 0.6 of the G1's weight by default).
-        kp_torque: pelvis torque per rad of orientation error, N m/rad.
-        kd_torque: per rad/s of angular-velocity error, N m s/rad.
-        max_torque: bound on the torque's norm, N m.
+        kp_tilt: the couple's torque per rad of pelvis tilt error (pitch, roll), N m/rad.
+        kd_tilt: per rad/s of tilt-rate error, N m s/rad.
+        kp_yaw: pelvis yaw torque per rad of yaw error, N m/rad.
+        kd_yaw: per rad/s of yaw-rate error, N m s/rad.
+        max_torque: bound on the norm of the whole assist torque (couple plus yaw), N m.
         grip_safety: squeeze force over the least force friction needs to hold the object.
         min_squeeze: the least squeeze per hand, N (a light object still needs a firm grip).
         stiffness_scale: extra joint stiffness, as a multiple of each actuator's ``kp``,
@@ -62,17 +73,25 @@ class AssistGains:
             alone the palms lagged the plan by 10 to 20 cm in a crouch (measured). No extra
             damping: the actuators' own (implicit) damping stays, and explicit damping on a
             wrist's 5 g m^2 would chatter at 5 ms.
+        arm_stiffness_scale: the same for the arm joints (shoulders, elbows, wrists).
     """
 
     kp_force: float = 2000.0
     kd_force: float = 200.0
     max_force: float = 200.0
-    kp_torque: float = 100.0
-    kd_torque: float = 2.0
-    max_torque: float = 40.0
+    kp_tilt: float = 400.0
+    kd_tilt: float = 40.0
+    kp_yaw: float = 100.0
+    kd_yaw: float = 2.0
+    max_torque: float = 80.0
     grip_safety: float = 2.0
     min_squeeze: float = 10.0
     stiffness_scale: float = 3.0
+    arm_stiffness_scale: float = 3.0
+
+    def stiffness(self, error: FloatArray) -> FloatArray:
+        """(29,) the extra stiffness's target offset for a joint ``error`` (plan - measured), rad."""
+        return np.where(ARM_JOINTS, self.arm_stiffness_scale, self.stiffness_scale) * error
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
@@ -241,13 +260,30 @@ def joint_servo_targets(
     packed = pack_joint_command(command) if isinstance(command, AssistCommand) else command
     n = g1.NUM_JOINTS
     q_plan = packed[n : 2 * n] + packed[2 * n : 3 * n] * elapsed_s
-    return q_plan + packed[3 * n : 4 * n] / g1.KP + gains.stiffness_scale * (q_plan - joint_positions)
+    return q_plan + packed[3 * n : 4 * n] / g1.KP + gains.stiffness(q_plan - joint_positions)
 
 
 def pack_joint_command(command: AssistCommand) -> FloatArray:
     """(116,) what the physics-rate servo needs of a command: targets, plan positions, plan velocities, feedforward."""
     q_plan = command.joint_targets - command.feedforward / g1.KP
     return np.concatenate([command.joint_targets, q_plan, command.joint_velocities, command.feedforward])
+
+
+@dataclass(frozen=True)
+class AssistWrench:
+    """The assist at one physics step (world frame).
+
+    Attributes:
+        force: (3,) on the pelvis, N.
+        torque: (3,) the whole assist torque (the couple's plus the yaw torque), N m.
+        couple_force: (3,) the couple's force on the torso (its opposite acts on the pelvis), N.
+        yaw_torque: (3,) the torque on the pelvis about the pelvis-to-torso axis, N m.
+    """
+
+    force: FloatArray
+    torque: FloatArray
+    couple_force: FloatArray
+    yaw_torque: FloatArray
 
 
 def pelvis_wrench(
@@ -257,9 +293,10 @@ def pelvis_wrench(
     quaternion: FloatArray,
     linear_velocity: FloatArray,
     angular_velocity: FloatArray,
+    torso_position: FloatArray,
     gains: AssistGains,
-) -> tuple[FloatArray, FloatArray]:
-    """The clipped spring-damper force and torque (world) on the pelvis toward its planned pose.
+) -> AssistWrench:
+    """The clipped spring-damper assist toward the planned pelvis pose (see `AssistGains`).
 
     Args:
         target: (13,) `AssistCommand.pelvis`, set ``elapsed_s`` ago (the target moves on at
@@ -269,10 +306,22 @@ def pelvis_wrench(
         quaternion: (4,) its orientation (w, x, y, z).
         linear_velocity: (3,) world, m/s.
         angular_velocity: (3,) world, rad/s.
+        torso_position: (3,) the torso link's origin now, world, m (where the couple's force acts).
         gains: gains and bounds.
     """
     p_t = target[0:3] + target[7:10] * elapsed_s
     force = gains.kp_force * (p_t - position) + gains.kd_force * (target[7:10] - linear_velocity)
     err = rotation_error(quat_to_rotation(target[3:7]), quat_to_rotation(quaternion)) + target[10:13] * elapsed_s
-    torque = gains.kp_torque * err + gains.kd_torque * (target[10:13] - angular_velocity)
-    return _clip_norm(force, gains.max_force), _clip_norm(torque, gains.max_torque)
+    rate = target[10:13] - angular_velocity
+    r = np.asarray(torso_position, dtype=float) - position
+    axis = r / max(float(np.linalg.norm(r)), 1e-9)
+    tilt = gains.kp_tilt * err + gains.kd_tilt * rate
+    tilt = tilt - (tilt @ axis) * axis
+    yaw = gains.kp_yaw * err + gains.kd_yaw * rate
+    yaw = (yaw @ axis) * axis
+    total = tilt + yaw
+    n = float(np.linalg.norm(total))
+    if n > gains.max_torque:
+        tilt, yaw, total = tilt * (gains.max_torque / n), yaw * (gains.max_torque / n), total * (gains.max_torque / n)
+    couple = np.cross(tilt, r) / max(float(r @ r), 1e-9)  # r x couple = tilt
+    return AssistWrench(_clip_norm(force, gains.max_force), total, couple, yaw)

@@ -35,6 +35,7 @@ from oc_drake.planning.output import replay_from_arrays
 from oc_drake.runs import write_json, write_scene
 from oc_drake.systems.assisted_executor import AssistedExecutor
 from oc_drake.systems.closed_loop import ClosedLoop, build_assisted_loop, build_kinematic_loop, build_policy_loop
+from oc_drake.systems.contact_flow_sampler import control_tick
 from oc_drake.systems.profiling import timing
 from oc_drake.tasks.stages import objects_at_rest, robot_upright
 from oc_drake.tasks.task import Task
@@ -42,7 +43,7 @@ from oc_drake.tasks.task import Task
 EXECUTORS = ("kinematic", "assisted", "policy")
 PHYSICAL_EXECUTORS = ("assisted", "policy")
 SETTLE_S = 0.5
-"""Simulated time after the task completes, s."""
+"""Simulated time after the task completes and the robot has stood up, s."""
 CHUNK_S = 0.1
 """Simulated time per `Simulator.AdvanceTo` call of the run loop (progress bar, disturbances, the end check), s."""
 
@@ -140,9 +141,12 @@ def run_task(
                 if due:
                     disturbances.append(_disturb(disturb, loop, context, task, scene, t, rng))
             if status.done:
-                done_at = done_at if done_at is not None else t
-                if t - done_at >= SETTLE_S:
-                    break
+                # Done: let the stand-up CF-Gen planned play out, then settle.
+                plan = loop.cf_gen.plan_output.Eval(cf_context)
+                if plan.frame(control_tick(t)) >= plan.reference.num_frames - 1:
+                    done_at = done_at if done_at is not None else t
+                    if t - done_at >= SETTLE_S:
+                        break
         bar.close()
         wall = time.perf_counter() - start
         if loop.visualizer is not None:

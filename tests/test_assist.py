@@ -54,29 +54,40 @@ def test_rotation_error_recovers_axis_angle_including_half_turns() -> None:
 
 def test_pelvis_wrench_pulls_toward_the_target_and_respects_its_bounds() -> None:
     gains = AssistGains()
+    torso = np.array([0.0, 0.0, 1.15])
     target = np.concatenate([[0.0, 0.0, 0.75], yaw_quaternion(0.0), np.zeros(6)])
-    still = pelvis_wrench(target, 0.0, np.array([0.0, 0.0, 0.75]), yaw_quaternion(0.0), np.zeros(3), np.zeros(3), gains)
-    assert np.allclose(still[0], 0.0) and np.allclose(still[1], 0.0)
-    low = pelvis_wrench(target, 0.0, np.array([0.0, 0.0, 0.74]), yaw_quaternion(0.1), np.zeros(3), np.zeros(3), gains)
-    assert low[0][2] == pytest.approx(gains.kp_force * 0.01)
-    assert low[1][2] == pytest.approx(-gains.kp_torque * 0.1, rel=1e-6)
-    far = pelvis_wrench(target, 0.0, np.array([1.0, 0.0, 0.0]), yaw_quaternion(2.0), np.ones(3), np.ones(3), gains)
-    assert np.linalg.norm(far[0]) == pytest.approx(gains.max_force)
-    assert np.linalg.norm(far[1]) == pytest.approx(gains.max_torque)
+    level = np.array([0.0, 0.0, 0.75])
+    still = pelvis_wrench(target, 0.0, level, yaw_quaternion(0.0), np.zeros(3), np.zeros(3), torso, gains)
+    assert np.allclose(still.force, 0.0) and np.allclose(still.torque, 0.0) and np.allclose(still.couple_force, 0.0)
+    # Too low and turned: the force lifts, the yaw torque (about the pelvis-to-torso axis) turns back.
+    low = pelvis_wrench(target, 0.0, np.array([0.0, 0.0, 0.74]), yaw_quaternion(0.1), np.zeros(3), np.zeros(3), torso, gains)
+    assert low.force[2] == pytest.approx(gains.kp_force * 0.01)
+    assert low.yaw_torque[2] == pytest.approx(-gains.kp_yaw * 0.1, rel=1e-6)
+    assert np.allclose(low.couple_force, 0.0, atol=1e-9)  # no tilt: no couple
+    # Pitched forward: the couple pitches it back; the torso is pushed back, the pelvis forward.
+    pitched = rotation_to_quat(axis_angle_to_rotation(np.array([0.0, 1.0, 0.0]), 0.1))
+    tilt = pelvis_wrench(target, 0.0, level, pitched, np.zeros(3), np.zeros(3), torso, gains)
+    assert tilt.torque[1] == pytest.approx(-gains.kp_tilt * 0.1, rel=1e-6)
+    r = torso - level
+    assert np.allclose(np.cross(r, tilt.couple_force), tilt.torque - tilt.yaw_torque, atol=1e-9)
+    assert tilt.couple_force[0] < 0  # tipped forward (about +y): the torso is pushed back (-x), the pelvis forward
+    far = pelvis_wrench(target, 0.0, np.array([1.0, 0.0, 0.0]), yaw_quaternion(2.0), np.ones(3), np.ones(3), torso, gains)
+    assert np.linalg.norm(far.force) == pytest.approx(gains.max_force)
+    assert np.linalg.norm(far.torque) == pytest.approx(gains.max_torque)
     # The target moves on at its planned velocity between updates.
     moving = target.copy()
     moving[7] = 0.5
     ahead = pelvis_wrench(
-        moving, 0.1, np.array([0.05, 0.0, 0.75]), yaw_quaternion(0.0), np.array([0.5, 0, 0]), np.zeros(3), gains
+        moving, 0.1, np.array([0.05, 0.0, 0.75]), yaw_quaternion(0.0), np.array([0.5, 0, 0]), np.zeros(3), torso, gains
     )
-    assert np.allclose(ahead[0], 0.0, atol=1e-9)
+    assert np.allclose(ahead.force, 0.0, atol=1e-9)
 
 
 def test_gains_reject_negative_or_nan_fields() -> None:
     with pytest.raises(ValueError, match="max_force"):
         AssistGains(max_force=-1.0)
-    with pytest.raises(ValueError, match="kd_torque"):
-        AssistGains(kd_torque=float("nan"))
+    with pytest.raises(ValueError, match="kd_tilt"):
+        AssistGains(kd_tilt=float("nan"))
 
 
 def _reference(contacts: tuple[bool, bool, bool, bool], object_xy: tuple[float, float]) -> object:

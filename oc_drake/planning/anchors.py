@@ -45,6 +45,10 @@ KICK_STANCE_DISTANCE = 0.2
 """Pelvis distance behind the ball before the kick, m."""
 
 
+GRASP_BELOW_TOP = 0.07
+"""How far below a box's top the palms hold it (at least 0.6 of its height up), m."""
+
+
 def reach_distance(palm_height: float) -> float:
     """Horizontal pelvis-to-palm distance the G1 reaches comfortably at ``palm_height`` (m), m.
 
@@ -52,6 +56,30 @@ def reach_distance(palm_height: float) -> float:
     hands further forward (0.40 m at 0.2 m height, 0.30 m at chest height).
     """
     return float(np.interp(palm_height, [0.2, 0.6, 1.0], [0.40, 0.35, 0.30]))
+
+
+def body_clearance(palm_height: float) -> float:
+    """Horizontal distance from the pelvis to the body's front at ``palm_height`` (m): thighs and knees low, torso high, m.
+
+    A held object's near side must stay this far ahead of the pelvis: in a crouch the hip and
+    knee links reach about 0.25 m forward. Without it a deep box grasped at its middle sat 2 cm
+    inside the hips in the planned crouch (measured by signed distance), and in physics the hips
+    and elbows shoved it out of the hands.
+    """
+    return float(np.interp(palm_height, [0.2, 0.6, 1.0], [0.30, 0.20, 0.16]))
+
+
+def hold_distance(palm_height: float, half_depth: float) -> float:
+    """Pelvis-to-palm distance along the heading for palms at the middle of an object ``2 * half_depth`` deep, m."""
+    return max(reach_distance(palm_height), half_depth + body_clearance(palm_height))
+
+
+def half_depth(obj: ObjectGeometry, direction: FloatArray) -> float:
+    """Half the object's extent along the horizontal ``direction`` (2,), m (a ball's radius)."""
+    if obj.kind == "ball":
+        return float(obj.half_extents[0])
+    d = np.array([direction[0], direction[1], 0.0]) @ obj.rotation  # the direction in the object's frame
+    return float(np.abs(d) @ obj.half_extents)
 
 
 @dataclass(frozen=True)
@@ -115,6 +143,8 @@ class HandAnchor:
         left_normal: (3,) unit direction the left palm faces (into the object).
         right_normal: (3,) same for the right hand.
         face_axis: the object axis (0: x, 1: y) normal to the contact faces; -1 for a ball.
+        tangents: (2, 3) world directions of the hands' palm tangents (`oc_drake.planning.ik.PALM_TANGENT`)
+            while they hold the object, or ``None`` (the hands may turn about their normals).
     """
 
     approach: FloatArray
@@ -124,6 +154,7 @@ class HandAnchor:
     left_normal: FloatArray
     right_normal: FloatArray
     face_axis: int
+    tangents: FloatArray | None = None
 
     @property
     def yaw(self) -> float:
@@ -140,6 +171,7 @@ class HandAnchor:
             self.left_normal,
             self.right_normal,
             self.face_axis,
+            self.tangents,
         )
 
 
@@ -161,7 +193,7 @@ def grasp_anchor(obj: ObjectGeometry, robot_xy: FloatArray, *, skill: str) -> Ha
         side = np.array([-approach[1], approach[0]])  # robot's left
         z = float(obj.position[2])
         d = r + _palm_inset()
-        stance = obj.position[:2] - approach * reach_distance(z)
+        stance = obj.position[:2] - approach * hold_distance(z, r)
         left = np.array([*(obj.position[:2] + side * d), z])
         right = np.array([*(obj.position[:2] - side * d), z])
         return HandAnchor(approach, stance, left, right, np.array([*-side, 0.0]), np.array([*side, 0.0]), -1)
@@ -190,11 +222,14 @@ def grasp_anchor(obj: ObjectGeometry, robot_xy: FloatArray, *, skill: str) -> Ha
     lateral_axis = obj.axis(perp)
     half = float(obj.half_extents[perp])
     left_dir = lateral_axis if float(lateral_axis @ side) > 0 else -lateral_axis
-    z = obj.bottom + 0.6 * obj.height
+    # High on the faces: the forearms and elbows stay above the box's top (held at its middle, the
+    # elbows sat 2 cm inside it in the planned crouch, measured). The box then hangs below the
+    # palms' axis, a pendulum of about 1 Hz: in physics it swings, by up to 50 degrees (see docs).
+    z = obj.bottom + max(0.6 * obj.height, obj.height - GRASP_BELOW_TOP)
     d = half + _palm_inset()
     left = np.array([*(obj.position[:2] + left_dir * d), z])
     right = np.array([*(obj.position[:2] - left_dir * d), z])
-    stance = obj.position[:2] - approach * reach_distance(z)
+    stance = obj.position[:2] - approach * hold_distance(z, half_depth(obj, approach))
     return HandAnchor(approach, stance, left, right, np.array([*-left_dir, 0.0]), np.array([*left_dir, 0.0]), axis)
 
 

@@ -35,23 +35,27 @@ from oc_drake.models.objects import object_primitives
 from oc_drake.models.scene import SceneSpec
 from oc_drake.planning.anchors import (
     PRE_GRASP_CLEARANCE,
+    SQUEEZE_DEPTH,
     HandAnchor,
     ObjectGeometry,
     grasp_anchor,
+    half_depth,
     heading,
+    hold_distance,
     kick_anchor,
     push_anchor,
-    reach_distance,
     slide_anchor,
 )
-from oc_drake.planning.ik import HandTarget, KeyframeSolver, KeyframeTargets
+from oc_drake.planning.ik import PALM_NORMAL, PALM_TANGENT, HandTarget, KeyframeSolver, KeyframeTargets
 from oc_drake.planning.legs import solve_leg
 from oc_drake.planning.locomotion import Stance, StepLimits, feet_positions, walk_phases
-from oc_drake.reference import Keyframe, MotionLimits, Phase, Reference, build_reference, transform_reference
+from oc_drake.reference import Keyframe, MotionLimits, Phase, Reference, build_reference, hold_reference, transform_reference
 from oc_drake.spatial import quat_multiply, quat_to_rotation, yaw_of_rotation, yaw_quaternion, yaw_rotation
 from oc_drake.state import ObjectStates, RobotState
 
 FloatArray = NDArray[np.float64]
+PELVIS_BACK = 0.15
+"""How far behind the feet's midpoint a two-handed keyframe may put the pelvis, m (to keep the centre of mass over the feet)."""
 
 SKILLS: dict[str, tuple[str, ...]] = {
     "carry-box": ("box",),
@@ -226,6 +230,23 @@ class CfGen:
             phases += self._kick(current, obj, goal)
         return build_reference(start, phases, limits=self.config.limits, object_names=(goal.object,), stage=stage)
 
+    def stand_up(self, robot: RobotState, objects: ObjectStates, object_name: str, *, stage: int = 0) -> Reference:
+        """From where the robot is, hands off, up to the nominal standing posture (one frame if it already stands).
+
+        What CF-Gen plans when the task completes: a robot that finished a place crouched, or had a
+        replan find its task already done mid-motion, stands up rather than freezing where it was.
+        """
+        start = Keyframe(
+            robot.base_position.copy(),
+            robot.base_quaternion.copy(),
+            robot.joint_positions.copy(),
+            objects.pose(object_name)[None].copy(),
+        )
+        phases = self._standing_phases(start)
+        if not phases:
+            return hold_reference(start, 1, object_names=(object_name,))
+        return build_reference(start, phases, limits=self.config.limits, object_names=(object_name,), stage=stage)
+
     def replan(self, robot: RobotState, objects: ObjectStates, goal: Goal, *, stage: int = 0) -> Reference:
         """A new plan from any state mid-skill.
 
@@ -340,11 +361,17 @@ class CfGen:
         feet: Keyframe | None = None,
         alternatives: Sequence[Keyframe] = (),
         upright: bool = False,
+        roll_optional: bool = False,
+        balanced: bool = False,
     ) -> Keyframe:
         """A two-handed keyframe; feet stay where they are in ``feet`` (default ``guess``).
 
         ``alternatives`` are further initial guesses tried when SNOPT does not converge from
         ``guess`` in its 20 iterations; ``upright`` holds the pelvis near standing (a carry posture).
+        With ``roll_optional``, a keyframe whose hands cannot keep the anchor's roll (its
+        ``tangents``) is solved without it rather than refused (used for putting an object down).
+        ``balanced`` keeps the centre of mass over the feet, letting the pelvis sit up to
+        `PELVIS_BACK` behind them (the carry's crouches; a push leans on the object instead).
         """
         left_foot, right_foot = self._feet(feet if feet is not None else guess)
         # The pelvis stands between the feet, wherever the walk actually put them.
@@ -364,11 +391,21 @@ class CfGen:
             right_foot=right_foot,
             foot_yaw=foot_yaw,
             hands=(
-                HandTarget(anchor.left_palm, anchor.left_normal if wrist else None),
-                HandTarget(anchor.right_palm, anchor.right_normal if wrist else None),
+                HandTarget(
+                    anchor.left_palm,
+                    anchor.left_normal if wrist else None,
+                    anchor.tangents[0] if wrist and anchor.tangents is not None else None,
+                ),
+                HandTarget(
+                    anchor.right_palm,
+                    anchor.right_normal if wrist else None,
+                    anchor.tangents[1] if wrist and anchor.tangents is not None else None,
+                ),
             ),
             pelvis_height=height,
             pelvis_pitch=pitch,
+            balanced=balanced,
+            pelvis_back=PELVIS_BACK if balanced else 0.0,
         )
         error: PlanningError | None = None
         fallbacks = (
@@ -387,6 +424,12 @@ class CfGen:
                 return self.ik.solve(targets, start, skill=skill, phase=phase, object_poses=object_pose[None])
             except PlanningError as e:
                 error = e
+        if anchor.tangents is not None and roll_optional:
+            # The hands' roll could not be held here (4 of 50 carry-box places, measured): solve without it.
+            return self._hands_keyframe(
+                guess, yaw, replace(anchor, tangents=None), skill=skill, phase=phase, object_pose=object_pose,
+                feet=feet, alternatives=alternatives, upright=upright, balanced=balanced,
+            )  # fmt: skip
         assert error is not None
         raise error
 
@@ -417,7 +460,9 @@ class CfGen:
                 )
                 self._crouch_cache = []  # no fallbacks while building the fallbacks
                 try:
-                    kf = self._hands_keyframe(kf, yaw, anchor, skill="crouch", phase="guess", object_pose=np.zeros(7))
+                    kf = self._hands_keyframe(
+                        kf, yaw, anchor, skill="crouch", phase="guess", object_pose=np.zeros(7), balanced=True
+                    )
                     cache.append(kf)
                 except PlanningError:
                     break
@@ -511,14 +556,16 @@ class CfGen:
             skill=skill,
             phase="crouch_grasp",
             object_pose=object_pose,
+            balanced=True,
         )
-        grasp = self._hands_keyframe(pre, yaw, anchor, skill=skill, phase="crouch_grasp", object_pose=object_pose)
+        grasp = self._hands_keyframe(pre, yaw, anchor, skill=skill, phase="crouch_grasp", object_pose=object_pose, balanced=True)
         phases += [Phase("crouch_grasp", pre, HANDS_OFF), Phase("crouch_grasp", grasp, HANDS_OFF)]
         # Lift: the palms (and the object between them) rise to the carry height, closer to the body.
         mid = (anchor.left_palm + anchor.right_palm) / 2
         rel = object_pose[:3] - mid  # object centre relative to the palms' midpoint
         lift_height = max(CARRY_PALM_HEIGHT, mid[2] + LIFT_CLEARANCE)
-        new_mid = np.array([*(stance_xy + anchor.approach * reach_distance(lift_height)), lift_height])
+        depth = half_depth(obj, anchor.approach)
+        new_mid = np.array([*(stance_xy + anchor.approach * hold_distance(lift_height, depth)), lift_height])
         shift = new_mid - mid
         lift_anchor = HandAnchor(
             anchor.approach,
@@ -528,9 +575,13 @@ class CfGen:
             anchor.left_normal,
             anchor.right_normal,
             anchor.face_axis,
+            # Held from here on: the hands keep their roll (a box between two palms turns with them; a ball may).
+            None if obj.kind == "ball" else self._tangents(grasp),
         )
         lifted_pose = np.concatenate([object_pose[:3] + shift, object_pose[3:]])
-        lift = self._hands_keyframe(grasp, yaw, lift_anchor, skill=skill, phase="lift", object_pose=lifted_pose, upright=True)
+        lift = self._hands_keyframe(
+            grasp, yaw, lift_anchor, skill=skill, phase="lift", object_pose=lifted_pose, upright=True, balanced=True
+        )
         phases.append(Phase("lift", lift, HANDS_ON))
         phases += self._transport_and_place(lift, obj, goal, lift_anchor, rel, crouch=grasp)
         return phases
@@ -564,11 +615,14 @@ class CfGen:
             raise PlanningError(f"{skill}: phase crouch_place: the palms would be {place_mid[2]:.2f} m high")
         left = place_mid + R @ (held.left_palm - mid)
         right = place_mid + R @ (held.right_palm - mid)
-        stance_xy = place_mid[:2] - approach * reach_distance(float(place_mid[2]))
+        stance_xy = place_mid[:2] - approach * hold_distance(float(place_mid[2]), half_depth(obj, held.approach))
         support_spec = self.scene.object(goal.support) if goal.support is not None else None
         if support_spec is not None and not support_spec.movable:
             stance_xy = self._clear_of_support(stance_xy, approach, place_mid, support_spec)
-        place_anchor = HandAnchor(approach, stance_xy, left, right, R @ held.left_normal, R @ held.right_normal, held.face_axis)
+        tangents = None if held.tangents is None else held.tangents @ R.T
+        place_anchor = HandAnchor(
+            approach, stance_xy, left, right, R @ held.left_normal, R @ held.right_normal, held.face_axis, tangents
+        )
         # Transport: walk (object carried rigidly) to the place stance.
         phases = self._walk(lift, Stance(stance_xy, yaw), name="transport", carried=True, hands=(True, True))
         current = phases[-1].end if phases else lift
@@ -582,10 +636,18 @@ class CfGen:
             phase="crouch_place",
             object_pose=placed_pose,
             alternatives=alternatives,
+            roll_optional=True,
+            balanced=True,
         )
         phases.append(Phase("crouch_place", place, HANDS_ON))
         release = self._hands_keyframe(
-            place, yaw, place_anchor.offset(PRE_GRASP_CLEARANCE), skill=skill, phase="recover", object_pose=placed_pose
+            place,
+            yaw,
+            replace(place_anchor.offset(PRE_GRASP_CLEARANCE), tangents=None),
+            skill=skill,
+            phase="recover",
+            object_pose=placed_pose,
+            balanced=True,
         )
         stand = self._stand_keyframe(release, skill=skill, phase="recover", object_pose=placed_pose)
         phases += [Phase("recover", release, HANDS_OFF), Phase("recover", stand, HANDS_OFF)]
@@ -637,9 +699,23 @@ class CfGen:
         lateral = left - right
         lateral[2] = 0.0
         n = lateral / max(float(np.linalg.norm(lateral)), 1e-9)
-        held = HandAnchor(approach, start.pelvis_position[:2], left, right, -n, n, -1)
+        # The palms stand on the faces now (the object stops them); aim them SQUEEZE_DEPTH further in,
+        # as the grasp did, or the replanned carry holds the object by feedforward alone.
+        left, right = left - SQUEEZE_DEPTH * n, right + SQUEEZE_DEPTH * n
+        tangents = None if obj.kind == "ball" else self._tangents(start)
+        held = HandAnchor(approach, start.pelvis_position[:2], left, right, -n, n, -1, tangents)
         rel = start.object_poses[0, :3] - (left + right) / 2
-        return self._transport_and_place(start, obj, goal, held, rel)
+        try:
+            regrip = self._hands_keyframe(
+                start, yaw, held, skill=goal.skill, phase="transport", object_pose=start.object_poses[0], upright=True,
+                roll_optional=True, balanced=True,
+            )  # fmt: skip
+        except PlanningError:
+            # The squeeze cannot be re-aimed from this posture: carry on as the hands are (the
+            # executor's squeeze feedforward still presses), rather than not replanning at all.
+            return self._transport_and_place(start, obj, goal, replace(held, left_palm=left + SQUEEZE_DEPTH * n,
+                                             right_palm=right - SQUEEZE_DEPTH * n), rel)  # fmt: skip
+        return [Phase("transport", regrip, HANDS_ON), *self._transport_and_place(regrip, obj, goal, held, rel)]
 
     # ------------------------------------------------------------------------------------------
     # push-suitcase
@@ -711,6 +787,17 @@ class CfGen:
         stand = self._stand_keyframe(release, skill=skill, phase="recover", object_pose=final_pose)
         phases += [Phase("recover", release, HANDS_OFF), Phase("recover", stand, HANDS_OFF)]
         return phases
+
+    def _tangents(self, kf: Keyframe) -> FloatArray:
+        """(2, 3) world directions of the hands' palm tangents in ``kf``, made perpendicular to the palms' normals."""
+        _, R = self._hands_fk(kf.pelvis_position, kf.pelvis_quaternion, kf.joint_positions)
+        out = []
+        for h, body in enumerate((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY)):
+            t = R[h] @ PALM_TANGENT
+            n = R[h] @ PALM_NORMAL[body]
+            t = t - (t @ n) * n
+            out.append(t / np.linalg.norm(t))
+        return np.array(out)
 
     def _palms(self, kf: Keyframe) -> tuple[FloatArray, FloatArray]:
         p, R = self._hands_fk(kf.pelvis_position, kf.pelvis_quaternion, kf.joint_positions)

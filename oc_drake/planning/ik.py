@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 from pydrake.math import RigidTransform
-from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.multibody.inverse_kinematics import ComPositionConstraint, InverseKinematics
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import PrismaticJoint, RevoluteJoint, SpatialInertia
@@ -47,6 +47,16 @@ PALM_NORMAL: dict[str, FloatArray] = {
     g1.RIGHT_HAND_BODY: np.array([0.0, 1.0, 0.0]),
 }
 """The direction each rubber hand's palm faces, in its body frame (the side its contact spheres sit on)."""
+PALM_TANGENT = np.array([1.0, 0.0, 0.0])
+"""A direction in the palm's plane (along the fingers), in each rubber hand's body frame."""
+COM_FRONT_MARGIN = 0.07
+"""With ``balanced``, the centre of mass stays this far ahead of the front ankle at most, m (the toes are 0.12 m ahead)."""
+COM_BACK_MARGIN = 0.02
+"""... and this far behind the rear ankle at most, m (the heels are 0.05 m behind)."""
+PALM_TANGENT_LENGTH = 0.05
+"""Distance of the hand's third point along the palm tangent, m."""
+TANGENT_TOLERANCE_SCALE = 0.1
+"""The palm-tangent point's box, as a multiple of the palm-normal point's (0.5 cm at 5 cm: about 8 degrees of roll)."""
 LOCKED_JOINTS = ("waist_yaw_joint", "waist_roll_joint")
 FEET_SLACK = 0.0025
 """How far past its tolerance box a foot point may end before the keyframe is refused, m."""
@@ -65,10 +75,16 @@ class HandTarget:
         palm_position: (3,) world position of the palm point (`g1.HAND_PALM_POINT`), m.
         palm_normal: (3,) unit world direction the palm should face (into the contact face), or
             ``None`` for no orientation target (wrist adaptation off).
+        palm_tangent: (3,) unit world direction of the hand's `PALM_TANGENT` (perpendicular to
+            ``palm_normal``), or ``None`` to leave the hand free to turn about the normal. Set
+            while the hands hold an object: two palms squeezing a box are a hinge, so a hand
+            that turns about its normal turns the box (57 degrees between the grasp and the
+            lift keyframes of a carry before this existed, and the box tilted as much in physics).
     """
 
     palm_position: FloatArray
     palm_normal: FloatArray | None = None
+    palm_tangent: FloatArray | None = None
 
 
 @dataclass(frozen=True)
@@ -84,6 +100,12 @@ class KeyframeTargets:
         hands: (left, right) hand targets, or ``None`` for free hands.
         pelvis_height: (lo, hi) bounds, m.
         pelvis_pitch: (lo, hi) bounds, rad.
+        balanced: keep the robot's centre of mass over its feet (`COM_FRONT_MARGIN`,
+            `COM_BACK_MARGIN`; both feet on the ground). A kinematic plan may otherwise crouch
+            with the centre of mass 15 cm ahead of the ankles, beyond the toes (measured on
+            carry-box plans): statically it falls forward, and in physics it did.
+        pelvis_back: how far behind ``stance_xy``, along the heading, the pelvis may sit, m
+            (0: exactly at ``stance_xy``). A squat reaching forward balances by sitting back.
     """
 
     stance_xy: FloatArray
@@ -94,6 +116,8 @@ class KeyframeTargets:
     hands: tuple[HandTarget, HandTarget] | None = None
     pelvis_height: tuple[float, float] = (0.40, 0.80)
     pelvis_pitch: tuple[float, float] = (-0.1, 0.7)
+    balanced: bool = False
+    pelvis_back: float = 0.0
 
 
 @dataclass
@@ -137,13 +161,27 @@ class _Program:
                 frame = plant.GetFrameByName(body)
                 palm = g1.HAND_PALM_POINT[body]
                 c0 = self.ik.AddPositionConstraint(frame, palm, world, np.zeros(3), np.zeros(3))
-                c1 = None
+                c1 = c2 = None
                 if with_wrist:
                     c1 = self.ik.AddPositionConstraint(
                         frame, palm + PALM_NORMAL_LENGTH * PALM_NORMAL[body], world, np.zeros(3), np.zeros(3)
                     )
-                self.hands.append((c0, c1))
+                    free = np.full(3, np.inf)
+                    c2 = self.ik.AddPositionConstraint(frame, palm + PALM_TANGENT_LENGTH * PALM_TANGENT, world, -free, free)
+                self.hands.append((c0, c1, c2))
+        # The centre of mass in the heading frame (the IK yaw body: at the pelvis, turned by the yaw).
+        self.com = self.prog.NewContinuousVariables(3, "com")
+        com = ComPositionConstraint(plant, None, solver.heading_frame, self.ik.context())
+        self.prog.AddConstraint(com, np.concatenate([q, self.com]))
+        self.com_bounds = self.prog.AddBoundingBoxConstraint(np.full(3, -np.inf), np.full(3, np.inf), self.com)
+        bx_, by_ = solver._base_index[:2]
+        self.balance = self.prog.AddLinearConstraint(
+            np.array([[0.0, 0.0, 1.0]]), np.array([-np.inf]), np.array([np.inf]), [q[bx_], q[by_], self.com[0]]
+        )
         self.bounds = self.prog.AddBoundingBoxConstraint(solver.q_lower, solver.q_upper, q)
+        # The pelvis on a segment along the heading (`KeyframeTargets.pelvis_back`): rows set per solve.
+        bx, by = solver._base_index[:2]
+        self.stance = self.prog.AddLinearConstraint(np.eye(2), np.full(2, -np.inf), np.full(2, np.inf), q[[bx, by]])
         self.prog.AddQuadraticErrorCost(np.diag(solver.posture_weights), solver.q_nominal, q)
         self.q = q
 
@@ -185,6 +223,7 @@ class KeyframeSolver:
         plant.Finalize()
         self.plant = plant
         self.context = plant.CreateDefaultContext()
+        self.heading_frame = plant.GetBodyByName(f"{BASE_JOINTS[-2]}_body").body_frame()
         self._base_index = np.array([plant.GetJointByName(n).position_start() for n in BASE_JOINTS])
         self._joint_index = np.array([plant.GetJointByName(n).position_start() for n in g1.JOINT_NAMES])
         nq = plant.num_positions()
@@ -254,23 +293,59 @@ class KeyframeSolver:
                 world = p + R @ point
                 constraint.evaluator().set_bounds(world - foot_tol, world + foot_tol)
         if hands:
-            for (palm, normal_point), target in zip(program.hands, targets.hands, strict=True):  # type: ignore[arg-type]
+            for (palm, normal_point, tangent_point), target in zip(program.hands, targets.hands, strict=True):  # type: ignore[arg-type]
                 palm.evaluator().set_bounds(target.palm_position - hand_tol, target.palm_position + hand_tol)
                 if normal_point is not None and target.palm_normal is not None:
                     # The palm faces the contact face: the second point lies along the normal, into the object.
                     inside = target.palm_position + PALM_NORMAL_LENGTH * target.palm_normal
                     normal_point.evaluator().set_bounds(inside - wrist_tol, inside + wrist_tol)
+                if tangent_point is not None:
+                    if target.palm_tangent is None:
+                        tangent_point.evaluator().set_bounds(np.full(3, -np.inf), np.full(3, np.inf))
+                    else:  # the hand keeps its roll about the normal: a third point along the palm's tangent
+                        along = target.palm_position + PALM_TANGENT_LENGTH * target.palm_tangent
+                        tol = TANGENT_TOLERANCE_SCALE * wrist_tol
+                        tangent_point.evaluator().set_bounds(along - tol, along + tol)
         lo, hi = self.q_lower.copy(), self.q_upper.copy()
         bx, by, bz, byaw, bpitch = self._base_index
-        lo[bx], hi[bx] = targets.stance_xy[0], targets.stance_xy[0]
-        lo[by], hi[by] = targets.stance_xy[1], targets.stance_xy[1]
+        mx, my = float(targets.stance_xy[0]), float(targets.stance_xy[1])
+        c, s_ = np.cos(targets.yaw), np.sin(targets.yaw)
+        if targets.pelvis_back > 0.0:
+            # Sideways exactly at the stance; along the heading between pelvis_back behind it and it.
+            along = c * mx + s_ * my
+            side = -s_ * mx + c * my
+            program.stance.evaluator().UpdateCoefficients(
+                np.array([[-s_, c], [c, s_]]), np.array([side, along - targets.pelvis_back]), np.array([side, along])
+            )
+        else:
+            lo[bx], hi[bx] = mx, mx
+            lo[by], hi[by] = my, my
+            program.stance.evaluator().UpdateCoefficients(np.eye(2), np.full(2, -np.inf), np.full(2, np.inf))
         lo[byaw], hi[byaw] = targets.yaw, targets.yaw
         lo[bz], hi[bz] = targets.pelvis_height
         lo[bpitch], hi[bpitch] = targets.pelvis_pitch
         program.bounds.evaluator().set_bounds(lo, hi)
         q0 = np.clip(self.to_ik(guess, targets.yaw), lo, hi)
+        com_lo, com_hi = np.full(3, -np.inf), np.full(3, np.inf)
+        if targets.balanced:
+            # The heading frame sits at the pelvis, which may move back: bound the CoM relative to the feet
+            # through a linear row on (pelvis along the heading, CoM x): com_x + pelvis_along - ankle_along.
+            feet = np.array([targets.left_foot[:2], targets.right_foot[:2]])
+            ahead = feet @ np.array([c, s_])  # the ankles along the heading (world origin)
+            program.balance.evaluator().UpdateCoefficients(
+                np.array([[c, s_, 1.0]]),
+                np.array([float(ahead.min()) - COM_BACK_MARGIN]),
+                np.array([float(ahead.max()) + COM_FRONT_MARGIN]),
+            )
+        else:
+            program.balance.evaluator().UpdateCoefficients(np.array([[0.0, 0.0, 1.0]]), np.array([-np.inf]), np.array([np.inf]))
+        program.com_bounds.evaluator().set_bounds(com_lo, com_hi)
+        self.plant.SetPositions(self.context, q0)
+        com0 = self.plant.CalcCenterOfMassPositionInWorld(self.context)
+        X_WH = self.heading_frame.CalcPoseInWorld(self.context)
+        guess_all = np.concatenate([q0, X_WH.inverse() @ com0])
         start = time.perf_counter()
-        result = self._solver.Solve(program.prog, q0, self._options)
+        result = self._solver.Solve(program.prog, guess_all, self._options)
         elapsed = time.perf_counter() - start
         self.stats.solves += 1
         self.stats.seconds += elapsed

@@ -19,8 +19,9 @@ from oc_drake.systems.profiling import timed_callback
 from oc_drake.systems.values import expect
 from oc_drake.timing import CONTROL_PERIOD_S, PHYSICS_TIME_STEP_S
 
-ASSIST_SIZE = 8
-"""The ``assist`` output: force (3, N), torque (3, N m), then the force and torque impulses so far (N s, N m s)."""
+ASSIST_SIZE = 14
+"""The ``assist`` output: force on the pelvis (3, N), the whole torque (3, N m), the force and torque
+impulses so far (N s, N m s), the couple's force on the torso (3, N), the yaw torque on the pelvis (3, N m)."""
 
 
 class AssistedExecutor(LeafSystem):
@@ -32,6 +33,7 @@ class AssistedExecutor(LeafSystem):
         input_ports:
         - plan
         - plant_state
+        - body_poses
         output_ports:
         - desired_state
         - joint_targets
@@ -47,8 +49,9 @@ class AssistedExecutor(LeafSystem):
       clipped pelvis wrench. The pelvis alone is light and the wrists are lighter, so an
       explicit servo held over 20 ms would chatter (see `oc_drake.assist.AssistGains`).
 
-    ``pelvis_wrench`` is a list of one `ExternallyAppliedSpatialForce` on the pelvis, for the
-    plant's applied-spatial-force input. It and ``assist`` are held between updates, so the
+    ``pelvis_wrench`` is a list of two `ExternallyAppliedSpatialForce` (on the pelvis: the
+    force, the yaw torque and the couple's half; on the torso: the couple's other half), for
+    the plant's applied-spatial-force input; ``body_poses`` is the plant's body-pose output. It and ``assist`` are held between updates, so the
     impulses in ``assist`` are exact: the sum of norm x 5 ms. All outputs come from state
     (no direct feedthrough): no algebraic loop with the plant.
 
@@ -76,10 +79,12 @@ class AssistedExecutor(LeafSystem):
         self.gains = self.controller.gains
         pelvis = plant.GetBodyByName(g1.BASE_BODY, robot)
         self._pelvis = pelvis.index()
+        self._torso = plant.GetBodyByName(g1.TORSO_BODY, robot).index()
         self._adapter = DrakeRobotAdapter(plant, robot)
         self._nq = plant.num_positions()
         self.plan_input = self.DeclareAbstractInputPort("plan", AbstractValue.Make(None))
         self.plant_state_input = self.DeclareVectorInputPort("plant_state", plant.num_multibody_states())
+        self.body_poses_input = self.DeclareAbstractInputPort("body_poses", plant.get_body_poses_output_port().Allocate())
         initial = np.concatenate([np.asarray(initial_positions, dtype=float), np.zeros(g1.NUM_JOINTS)])
         self._desired = self.DeclareDiscreteState(BasicVector(initial))
         self._targets = self.DeclareDiscreteState(BasicVector(initial[: g1.NUM_JOINTS]))
@@ -95,7 +100,7 @@ class AssistedExecutor(LeafSystem):
         self.assist_output = self.DeclareStateOutputPort("assist", self._assist)
         self.pelvis_wrench_output = self.DeclareAbstractOutputPort(
             "pelvis_wrench",
-            lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
+            lambda: AbstractValue.Make([ExternallyAppliedSpatialForce(), ExternallyAppliedSpatialForce()]),
             self._CalcWrench,
             prerequisites_of_calc={self.discrete_state_ticket(self._assist)},
         )
@@ -107,11 +112,15 @@ class AssistedExecutor(LeafSystem):
 
     def _CalcWrench(self, context: Context, output: AbstractValue) -> None:
         a = context.get_discrete_state(self._assist).value()
-        f = ExternallyAppliedSpatialForce()
-        f.body_index = self._pelvis
-        f.p_BoBq_B = np.zeros(3)
-        f.F_Bq_W = SpatialForce(tau=a[3:6], f=a[0:3])
-        output.set_value([f])
+        pelvis = ExternallyAppliedSpatialForce()
+        pelvis.body_index = self._pelvis
+        pelvis.p_BoBq_B = np.zeros(3)
+        pelvis.F_Bq_W = SpatialForce(tau=a[11:14], f=a[0:3] - a[8:11])
+        torso = ExternallyAppliedSpatialForce()
+        torso.body_index = self._torso
+        torso.p_BoBq_B = np.zeros(3)
+        torso.F_Bq_W = SpatialForce(tau=np.zeros(3), f=a[8:11])
+        output.set_value([pelvis, torso])
 
     def command(self, context: Context) -> AssistCommand:
         """The command for the plan in ``context`` at its time (what the next 50 Hz update stores)."""
@@ -133,7 +142,7 @@ class AssistedExecutor(LeafSystem):
         # The wrench just ending was held for one physics step: add its norm x 5 ms to the impulses.
         impulse_f = previous[6] + float(np.linalg.norm(previous[0:3])) * PHYSICS_TIME_STEP_S
         impulse_t = previous[7] + float(np.linalg.norm(previous[3:6])) * PHYSICS_TIME_STEP_S
-        wrench = np.zeros(6)
+        wrench = np.zeros(12)
         if context.get_discrete_state(self._started).value()[0] > 0.5:  # nothing to track before the first tick
             command = context.get_discrete_state(self._command).value()
             n = 4 * g1.NUM_JOINTS
@@ -143,15 +152,18 @@ class AssistedExecutor(LeafSystem):
             targets = joint_servo_targets(command[:n], elapsed, state.joint_positions, self.gains)
             desired = np.concatenate([targets, command[2 * g1.NUM_JOINTS : 3 * g1.NUM_JOINTS]])
             discrete_state.get_mutable_vector(self._desired).SetFromVector(desired)
-            force, torque = pelvis_wrench(
+            torso = self.body_poses_input.Eval(context)[int(self._torso)].translation()
+            w = pelvis_wrench(
                 command[n : n + 13],
                 elapsed,
                 state.base_position,
                 state.base_quaternion,
                 state.base_linear_velocity,
                 state.base_angular_velocity,
+                torso,
                 self.gains,
             )
-            wrench = np.concatenate([force, torque])
-        discrete_state.get_mutable_vector(self._assist).SetFromVector(np.concatenate([wrench, [impulse_f, impulse_t]]))
+            wrench = np.concatenate([w.force, w.torque, w.couple_force, w.yaw_torque])
+        a = np.concatenate([wrench[:6], [impulse_f, impulse_t], wrench[6:]])
+        discrete_state.get_mutable_vector(self._assist).SetFromVector(a)
         return EventStatus.Succeeded()

@@ -116,17 +116,26 @@ class CfGenSystem(LeafSystem):
     ) -> tuple[Plan | None, CfGenStatus]:
         stage = self._planner.current_stage(objects, status.reached)
         if stage is None:
-            # Done: hold where the robot stands (the sampler always has a plan to read).
-            state = robot.state
-            names = self._planner.object_names
-            hold = hold_reference(
-                Keyframe(
-                    state.base_position, state.base_quaternion, state.joint_positions, np.array([objects.pose(n) for n in names])
-                ),
-                1,
-                object_names=names,
-            )
-            return Plan(hold, tick), replace(status, stage=-1, events=status.events + ((tick, "task complete"),))
+            # Done: stand up from wherever the robot is (the sampler always has a plan to read); if
+            # even that cannot be planned from here, hold where the robot is.
+            try:
+                done = self._planner.stand_up(robot.state, objects)
+                text = "task complete"
+            except PlanningError as e:
+                state = robot.state
+                names = self._planner.object_names
+                done = hold_reference(
+                    Keyframe(
+                        state.base_position,
+                        state.base_quaternion,
+                        state.joint_positions,
+                        np.array([objects.pose(n) for n in names]),
+                    ),
+                    1,
+                    object_names=names,
+                )
+                text = f"task complete (holding: {e})"
+            return Plan(done, tick), replace(status, stage=-1, events=status.events + ((tick, text),))
         reference = self._planner.plan_stage(stage, robot.state, objects, replan=replan)
         status = replace(
             status,

@@ -21,6 +21,7 @@ from oc_drake.models.drake_builder import DrakeScene, build_drake_scene
 from oc_drake.models.scene import SceneSpec
 from oc_drake.monitor import MonitorConfig
 from oc_drake.planning.cfgen import CfGenConfig, object_states_from_scene, robot_state_from_scene
+from oc_drake.reference import MotionLimits
 from oc_drake.systems.assisted_executor import AssistedExecutor
 from oc_drake.systems.cf_gen import CfGenSystem
 from oc_drake.systems.contact_flow_sampler import ContactFlowSampler
@@ -123,6 +124,14 @@ def build_policy_loop(
     return _build_physical_loop(scene, task, "policy", checkpoint=checkpoint, log_path=log_path, config=config, meshcat=meshcat)
 
 
+ASSISTED_LIMITS = MotionLimits(pelvis_acceleration=0.75, pelvis_jerk=4.0, object_velocity=0.25)
+"""CF-Gen's motion limits in the assisted loop: a held object moves at 0.25 m/s at most (0.6 kinematically).
+
+At 0.6 m/s the lift outran the arms' PD (the palms lagged 15 cm, then flung the box 10 cm above
+its planned height, measured); at 0.25 m/s the box followed its planned height within 2 cm.
+"""
+
+
 def build_assisted_loop(
     scene: SceneSpec,
     task: Task,
@@ -132,7 +141,11 @@ def build_assisted_loop(
     gains: AssistGains | None = None,
     meshcat: Meshcat | None = None,
 ) -> ClosedLoop:
-    """The plant driven by the assisted executor: joint PD on the plan plus a bounded pelvis wrench."""
+    """The plant driven by the assisted executor: joint PD on the plan plus a bounded pelvis wrench.
+
+    ``config`` defaults to CF-Gen's defaults with `ASSISTED_LIMITS`.
+    """
+    config = config if config is not None else CfGenConfig(limits=ASSISTED_LIMITS)
     return _build_physical_loop(scene, task, "assisted", gains=gains, log_path=log_path, config=config, meshcat=meshcat)
 
 
@@ -183,6 +196,7 @@ def _build_physical_loop(  # type: ignore[no-untyped-def]
         ex.set_name("assisted_executor")
         builder.Connect(cf.plan_output, ex.plan_input)
         builder.Connect(plant.get_state_output_port(), ex.plant_state_input)
+        builder.Connect(plant.get_body_poses_output_port(), ex.body_poses_input)
         builder.Connect(ex.pelvis_wrench_output, plant.get_applied_spatial_force_input_port())
         action = ex.joint_targets_output
     builder.Connect(ex.desired_state_output, plant.get_desired_state_input_port(drake.robot))

@@ -168,6 +168,10 @@ class TaskPlanner:
         ref = planner(robot, objects, goal, stage=index)
         return self._expand(ref, objects)
 
+    def stand_up(self, robot: RobotState, objects: ObjectStates) -> Reference:
+        """The robot's stand-up from where it is (`CfGen.stand_up`), with every task object where it is."""
+        return self._expand(self.cfgen.stand_up(robot, objects, self.object_names[0], stage=-1), objects)
+
     def _expand(self, ref: Reference, objects: ObjectStates) -> Reference:
         """``ref`` with poses for every task object: the active one as planned, the others where they are."""
         poses = np.repeat(np.stack([objects.pose(n) for n in self.object_names])[None], ref.num_frames, axis=0)
