@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from oc_drake.models import g1
 from oc_drake.reference import Reference
 from oc_drake.spatial import quat_to_rotation, yaw_of_rotation, yaw_rotation
+from oc_drake.state import ObjectStates
 from oc_drake.statics import center_of_mass_of, mass_model, static_torques
 
 FloatArray = NDArray[np.float64]
@@ -67,6 +68,12 @@ class AssistGains:
         max_torque: bound on the norm of the whole assist torque (couple plus yaw), N m.
         grip_safety: squeeze force over the least force friction needs to hold the object.
         min_squeeze: the least squeeze per hand, N (a light object still needs a firm grip).
+        kp_hold: torque the hands put on a held object per rad of its tilt about the palms' axis
+            from its planned orientation, N m/rad (the robot's own joints, through the grip).
+            Two palms are a hinge: held above its centre of mass a box is a pendulum of about
+            1 Hz, near the stepping rate, and swung by up to 50 degrees without this.
+        kd_hold: per rad/s of the object's rate about that axis, N m s/rad.
+        max_hold_torque: bound on that torque, N m (about what the grip's friction can pass).
         stiffness_scale: extra joint stiffness, as a multiple of each actuator's ``kp``,
             added by the executor at the physics rate (`joint_servo_targets`). The published
             gains give the arms a bandwidth of about 1 Hz under their own inertia: with them
@@ -84,8 +91,11 @@ class AssistGains:
     kp_yaw: float = 100.0
     kd_yaw: float = 2.0
     max_torque: float = 80.0
-    grip_safety: float = 2.0
+    grip_safety: float = 3.0
     min_squeeze: float = 10.0
+    kp_hold: float = 5.0
+    kd_hold: float = 1.0
+    max_hold_torque: float = 3.0
     stiffness_scale: float = 3.0
     arm_stiffness_scale: float = 3.0
 
@@ -180,8 +190,12 @@ class AssistedController:
                 best, best_d = name, d
         return best
 
-    def __call__(self, ref: Reference, k: int) -> AssistCommand:
-        """The command for reference frame ``k`` (clipped to the reference): it depends on the plan alone."""
+    def __call__(self, ref: Reference, k: int, objects: ObjectStates | None = None) -> AssistCommand:
+        """The command for reference frame ``k`` (clipped to the reference).
+
+        It depends on the plan alone, but for the hold torque on a grasped object, which needs
+        the objects' measured states (``objects``; none: no hold torque).
+        """
         k = int(np.clip(k, 0, ref.num_frames - 1))
         k1 = min(k + 1, ref.num_frames - 1)
         dt = ref.dt
@@ -192,6 +206,7 @@ class AssistedController:
         palms = np.stack([pose.tracked_p[1 + h] + pose.tracked_R[1 + h] @ g1.HAND_PALM_POINT[b] for h, b in
                           enumerate((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))])  # fmt: skip
         forces: list[tuple[int, FloatArray, FloatArray]] = []
+        torques: list[tuple[int, FloatArray]] = []
         squeeze = np.zeros(2)
         grasped = self.grasped_object(ref, k, palms)
         carried = 0.0
@@ -206,15 +221,27 @@ class AssistedController:
             # The forces of the object on the hands: it pushes each palm outwards and pulls it down.
             forces.append((1, palms[0], -(normal * n + lift)))
             forces.append((2, palms[1], -(-normal * n + lift)))
+            if objects is not None and grasped in objects.names:
+                hold = self._hold_torque(ref, k, grasped, objects, n)
+                torques = [(1, -hold / 2.0), (2, -hold / 2.0)]  # the object's reaction on each hand
             squeeze[:] = normal
             carried = mass
         forces.extend(self._feet_forces(ref, k, pose, carried))
-        tau = static_torques(pose, forces)
+        tau = static_torques(pose, forces, torques)
         targets = q_plan + tau / g1.KP
         R_plan = quat_to_rotation(quat_plan)
         w_plan = rotation_error(quat_to_rotation(ref.pelvis_quaternion[k1]), R_plan) / dt
         pelvis = np.concatenate([p_plan, quat_plan, (ref.pelvis_position[k1] - p_plan) / dt, w_plan])
         return AssistCommand(targets, v_plan, tau, pelvis, squeeze, grasped)
+
+    def _hold_torque(self, ref: Reference, k: int, name: str, objects: ObjectStates, axis: FloatArray) -> FloatArray:
+        """(3,) the torque the hands put on held object ``name``: back toward its planned tilt about ``axis``."""
+        g = self.gains
+        planned = ref.object_poses[k, ref.object_names.index(name)]
+        j = objects.names.index(name)
+        error = float(rotation_error(quat_to_rotation(planned[3:]), quat_to_rotation(objects.poses[j, 3:])) @ axis)
+        rate = float(objects.velocities[j, 3:] @ axis)
+        return _clip_norm((g.kp_hold * error - g.kd_hold * rate) * axis, g.max_hold_torque)
 
     def _feet_forces(self, ref: Reference, k: int, pose, carried: float) -> list[tuple[int, FloatArray, FloatArray]]:  # type: ignore[no-untyped-def]
         """The ground's push on the feet the plan has in contact, under the planned centre of mass."""

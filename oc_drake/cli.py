@@ -50,16 +50,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser(
         "demo",
-        help="simulate the G1 standing in a scene and write a Meshcat replay",
+        help="carry a box in physics with the assisted executor (or --standing: the G1 standing) and write a replay",
         description=(
-            "Build a scene (the embedded default: the G1 in front of a box on the floor, or --scene FILE), "
-            "simulate the robot standing under PD for --duration seconds in Drake, and write "
-            "replay.html (a self-contained Meshcat recording), summary.json and scene.yaml into "
-            "runs/<timestamp>-demo/ (or --out)."
+            "By default: the closed loop of `oc-drake run --task carry-box --executor assisted --seed 0` (--seed N "
+            "for another random scene), headless, into runs/<timestamp>-demo/ (or --out): summary.json, log.mcap, "
+            "replay.html, diagram.svg, scene.yaml. Up to 120 s of simulated time, about 2 minutes here; exit 0 once the run is "
+            "written, the task's outcome on the first line (the assisted carry does not succeed on every seed yet). With --standing: "
+            "the G1 standing under PD in a scene (the embedded default, or --scene FILE) for --duration seconds."
         ),
     )
-    demo.add_argument("--scene", type=Path, help="a scene YAML file (see oc_drake/models/scenes/)")
-    demo.add_argument("--duration", type=_positive_float, default=2.0, help="simulated seconds (default 2)")
+    demo.add_argument("--seed", type=int, default=0, help="the carry-box scene (default 0)")
+    demo.add_argument("--standing", action="store_true", help="the standing demo instead of the carry")
+    demo.add_argument("--scene", type=Path, help="with --standing: a scene YAML file (see oc_drake/models/scenes/)")
+    demo.add_argument("--duration", type=_positive_float, help="with --standing: simulated seconds (default 2)")
     demo.add_argument("--out", type=Path, help="output folder (default runs/<timestamp>-demo)")
     demo.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -165,12 +168,46 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+DEMO_MAX_TIME_S = 120.0
+"""Simulated seconds the carry demo runs at most."""
+
+
 def _demo(args: argparse.Namespace) -> int:
+    from oc_drake.errors import InvalidSceneError
     from oc_drake.models.scene import default_scene, load_scene
+    from oc_drake.runs import new_run_dir
+
+    if not args.standing:
+        for flag, value in (("--scene", args.scene), ("--duration", args.duration)):
+            if value is not None:
+                raise InvalidSceneError(flag, "goes with --standing (the carry demo runs a random scene: --seed N)")
+        from oc_drake.planning.scenarios import random_scenario
+        from oc_drake.run import run_task
+        from oc_drake.tasks.stages import single_skill_task
+
+        scene, goal = random_scenario("carry-box", args.seed)
+        out = args.out if args.out is not None else new_run_dir("demo")
+        summary = run_task(
+            scene,
+            single_skill_task(goal),
+            executor="assisted",
+            out_dir=out,
+            seed=args.seed,
+            max_time_s=DEMO_MAX_TIME_S,
+            progress=not args.no_progress,
+        )
+        print(
+            f"{'succeeded' if summary['success'] else 'FAILED'}: carry-box (seed {args.seed}) with the assisted executor, "
+            f"{summary['sim_time_s']:.1f} s simulated in {summary['wall_time_s']:.1f} s, {summary['replans']} replans, "
+            f"final object error {summary['final_object_error_m'] * 100:.1f} cm, "
+            f"assist impulse {summary['assist_impulse_Ns']:.0f} N s (mean {summary['mean_assist_force_N']:.0f} N)"
+        )
+        print(f"wrote {out}/: summary.json, log.mcap, replay.html, diagram.svg, scene.yaml")
+        return 0  # the demo ran and wrote its run; the task's outcome is the first line and summary.json
+    args.duration = 2.0 if args.duration is None else args.duration
 
     spec = load_scene(args.scene) if args.scene is not None else default_scene()
     from oc_drake.demo import run_demo
-    from oc_drake.runs import new_run_dir
 
     out = args.out if args.out is not None else new_run_dir("demo")
     summary = run_demo(spec, out, duration_s=args.duration, progress=not args.no_progress)

@@ -33,12 +33,14 @@ from oc_drake.logs import read_run_log
 from oc_drake.models.scene import SceneSpec
 from oc_drake.planning.output import replay_from_arrays
 from oc_drake.runs import write_json, write_scene
+from oc_drake.state import ObjectStates
 from oc_drake.systems.assisted_executor import AssistedExecutor
 from oc_drake.systems.closed_loop import ClosedLoop, build_assisted_loop, build_kinematic_loop, build_policy_loop
 from oc_drake.systems.contact_flow_sampler import control_tick
 from oc_drake.systems.profiling import timing
-from oc_drake.tasks.stages import objects_at_rest, robot_upright
+from oc_drake.tasks.stages import REST_WINDOW_S, objects_at_rest, robot_upright
 from oc_drake.tasks.task import Task
+from oc_drake.timing import CONTROL_PERIOD_S
 
 EXECUTORS = ("kinematic", "assisted", "policy")
 PHYSICAL_EXECUTORS = ("assisted", "policy")
@@ -169,6 +171,12 @@ def run_task(
         out_dir / "replay.html",
     )
     sim_time = float(context.get_time())
+    # The objects REST_WINDOW_S before the end, from the log (rest is judged on the mean speed over that window).
+    back = min(len(log.objects.time) - 1, round(REST_WINDOW_S / CONTROL_PERIOD_S))
+    window = float(log.objects.time[-1] - log.objects.time[-1 - back]) if back > 0 else 0.0
+    before = ObjectStates(tuple(log.objects.names), log.objects.poses[-1 - back].copy(), np.zeros((len(log.objects.names), 6)))
+    before = _in_order(before, objects.names)
+    at_rest = window > 0 and objects_at_rest(before, objects, loop.planner.object_names, window)
     impulse_f, impulse_t = (0.0, 0.0)
     if isinstance(loop.executor, AssistedExecutor):
         impulse_f, impulse_t = loop.executor.impulses(loop.executor.GetMyContextFromRoot(context))
@@ -176,9 +184,9 @@ def run_task(
         "task": task.name,
         "executor": executor,
         "seed": seed,
-        "success": bool(loop.planner.task_success(objects, robot.state)),
+        "success": window > 0 and bool(loop.planner.task_success(objects, before, window, robot.state)),
         "stages_complete": bool(loop.planner.success(objects)),
-        "objects_at_rest": objects_at_rest(objects, loop.planner.object_names),
+        "objects_at_rest": at_rest,
         "robot_upright": robot_upright(robot.state),
         "final_object_error_m": final_object_error(task, objects.names, objects.poses),
         "replans": status.replans,
@@ -198,6 +206,12 @@ def run_task(
     write_scene(out_dir / "scene.yaml", scene)
     write_diagram(loop.diagram, out_dir / "diagram.svg")
     return summary
+
+
+def _in_order(states: ObjectStates, names: tuple[str, ...]) -> ObjectStates:
+    """``states`` with its objects in the order of ``names``."""
+    idx = [states.names.index(n) for n in names]
+    return ObjectStates(tuple(names), states.poses[idx], states.velocities[idx])
 
 
 def _disturb(

@@ -45,25 +45,22 @@ class MassModel:
         axes = np.array([d.joint(j).axis for j in g1.JOINT_NAMES], dtype=np.float64)
         self.axes = axes / np.linalg.norm(axes, axis=1, keepdims=True)
         by_child = {j.child: j for j in d.joints}
-        distal = np.zeros((g1.NUM_JOINTS, len(self.links)), dtype=bool)
-        for b, link in enumerate(self.links):
-            chain = link
-            while chain != d.root:
-                joint = by_child[chain]
-                if joint.name in g1.JOINT_INDEX:
-                    distal[g1.JOINT_INDEX[joint.name], b] = True
-                chain = joint.parent
-        self.distal = distal
-        # Which joints carry a force applied to a tracked body (the joints between it and the pelvis).
-        tracked_distal = np.zeros((g1.NUM_JOINTS, len(g1.TRACKED_BODIES)), dtype=bool)
-        for t, body in enumerate(g1.TRACKED_BODIES):
-            chain = body
-            while chain != d.root:
-                joint = by_child[chain]
-                if joint.name in g1.JOINT_INDEX:
-                    tracked_distal[g1.JOINT_INDEX[joint.name], t] = True
-                chain = joint.parent
-        self.tracked_distal = tracked_distal
+
+        def beyond(bodies: list[str] | tuple[str, ...]) -> NDArray[np.bool_]:
+            """(29, B): whether body ``b`` lies beyond canonical joint ``j`` (the joints between it and the pelvis)."""
+            out = np.zeros((g1.NUM_JOINTS, len(bodies)), dtype=bool)
+            for b, link in enumerate(bodies):
+                chain = link
+                while chain != d.root:
+                    joint = by_child[chain]
+                    if joint.name in g1.JOINT_INDEX:
+                        out[g1.JOINT_INDEX[joint.name], b] = True
+                    chain = joint.parent
+            return out
+
+        self.distal = beyond(self.links)
+        self.tracked_distal = beyond(g1.TRACKED_BODIES)
+        """(29, 5): which joints carry a force applied to a tracked body."""
         self.total_mass = float(self.mass.sum())
 
     def pose(self, base_position: FloatArray, base_quaternion: FloatArray, joint_positions: FloatArray) -> _Pose:
@@ -104,20 +101,27 @@ def center_of_mass_of(pose: _Pose) -> FloatArray:
     return (mm.mass[:, None] * pose.coms).sum(0) / mm.total_mass
 
 
-def static_torques(pose: _Pose, forces: list[tuple[int, FloatArray, FloatArray]]) -> FloatArray:
-    """(29,) joint torques, N m, that hold ``pose`` still against gravity and ``forces``.
+def static_torques(
+    pose: _Pose,
+    forces: list[tuple[int, FloatArray, FloatArray]],
+    torques: list[tuple[int, FloatArray]] = (),  # type: ignore[assignment]
+) -> FloatArray:
+    """(29,) joint torques, N m, that hold ``pose`` still against gravity, ``forces`` and ``torques``.
 
     Args:
         pose: from `MassModel.pose`.
         forces: external forces on the robot: (tracked-body row of `g1.TRACKED_BODIES`, point of
             application (3,) in the world, force (3,) in the world, N). The ground under a foot
             pushes up; an object squeezed by a hand pushes back on the hand.
+        torques: external torques on the robot: (tracked-body row, torque (3,) in the world, N m).
     """
     mm = mass_model()
     weights = mm.mass[:, None] * GRAVITY  # (L, 3)
     # sum over distal links of (c - o) x w = (sum c x w) - o x (sum w), for every joint at once
-    moment = mm.distal @ np.cross(pose.coms, weights) - np.cross(pose.origins, mm.distal @ weights)
+    moment: FloatArray = mm.distal @ np.cross(pose.coms, weights) - np.cross(pose.origins, mm.distal @ weights)
     for body, point, force in forces:
         rows = mm.tracked_distal[:, body]
         moment[rows] += np.cross(point, force) - np.cross(pose.origins[rows], force)
+    for body, torque in torques:
+        moment[mm.tracked_distal[:, body]] += torque
     return -np.einsum("ji,ji->j", pose.axes, moment)

@@ -129,3 +129,26 @@ def test_rotation_to_quat_round_trip_used_by_the_servo() -> None:
     R = axis_angle_to_rotation(np.array([0.0, 0.0, 1.0]), 0.4)
     assert np.allclose(rotation_error(R, np.eye(3)), [0, 0, 0.4])
     assert rotation_to_quat(R).shape == (4,)
+
+
+def test_the_hands_hold_a_tilted_box_back_toward_its_planned_tilt() -> None:
+    from oc_drake.state import ObjectStates
+
+    controller = AssistedController({"box": 2.0}, {"box": 0.8})
+    q = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
+    pose = mass_model().pose(np.array([0.0, 0.0, 0.76]), yaw_quaternion(0.0), q)
+    between = (pose.tracked_p[1] + pose.tracked_p[2]) / 2
+    ref = _reference((True, True, True, True), (float(between[0]), float(between[1])))
+    planned = ref.object_poses[1, 0]
+    level = ObjectStates(("box",), planned[None].copy(), np.zeros((1, 6)))
+    tilted_q = rotation_to_quat(axis_angle_to_rotation(np.array([0.0, 1.0, 0.0]), 0.3))  # about the palms' axis (y)
+    tilted = ObjectStates(("box",), np.concatenate([planned[:3], tilted_q])[None], np.zeros((1, 6)))
+    none = controller(ref, 1)
+    same = controller(ref, 1, level)
+    held = controller(ref, 1, tilted)
+    assert np.allclose(none.feedforward, same.feedforward)  # on plan: no hold torque
+    assert not np.allclose(held.feedforward, same.feedforward)
+    # The hold torque turns the box back (-y) and is bounded.
+    n = np.array([0.0, 1.0, 0.0])
+    hold = controller._hold_torque(ref, 1, "box", tilted, n)
+    assert hold[1] < 0 and np.linalg.norm(hold) <= controller.gains.max_hold_torque + 1e-12

@@ -25,14 +25,32 @@ def test_version():
     assert r.returncode == 0 and r.stdout.strip() == f"oc-drake {__version__}"
 
 
+def test_carry_demo_refuses_standing_flags(tmp_path):
+    r = _run("demo", "--scene", "x.yaml", "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and r.stderr.startswith("error: --scene: goes with --standing"), r.stderr
+
+
+@pytest.mark.slow
+def test_demo_default_runs_the_assisted_carry_and_writes_the_run(tmp_path):
+    r = _run("demo", "--no-progress", cwd=tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.stdout.startswith(("succeeded: carry-box", "FAILED: carry-box")), r.stdout
+    (run_dir,) = list((tmp_path / "runs").iterdir())
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["executor"] == "assisted" and summary["assist_impulse_Ns"] > 0
+    assert ("succeeded" in r.stdout) == summary["success"]
+    for name in ("log.mcap", "replay.html", "diagram.svg", "scene.yaml"):
+        assert (run_dir / name).exists()
+
+
 def test_demo_help():
     r = _run("demo", "--help")
     assert r.returncode == 0
-    assert "--scene" in r.stdout and "replay.html" in r.stdout
+    assert "--scene" in r.stdout and "--standing" in r.stdout and "replay.html" in r.stdout
 
 
-def test_demo_default_writes_replay_and_summary(tmp_path):
-    r = _run("demo", "--no-progress", cwd=tmp_path)
+def test_standing_demo_writes_replay_and_summary(tmp_path):
+    r = _run("demo", "--standing", "--no-progress", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     (run_dir,) = list((tmp_path / "runs").iterdir())
     assert run_dir.name.endswith("-demo")
@@ -48,7 +66,17 @@ def test_demo_default_writes_replay_and_summary(tmp_path):
 
 @pytest.mark.parametrize("scene", sorted(p.name for p in SCENES_DIR.glob("*.yaml")))
 def test_demo_runs_every_shipped_scene(scene, tmp_path):
-    r = _run("demo", "--scene", str(SCENES_DIR / scene), "--duration", "0.2", "--out", str(tmp_path / "out"), "--no-progress")
+    r = _run(
+        "demo",
+        "--standing",
+        "--scene",
+        str(SCENES_DIR / scene),
+        "--duration",
+        "0.2",
+        "--out",
+        str(tmp_path / "out"),
+        "--no-progress",
+    )
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "out" / "replay.html").stat().st_size > 10_000
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["scene"] == scene.removesuffix(".yaml")
@@ -78,7 +106,7 @@ def test_demo_runs_every_shipped_scene(scene, tmp_path):
 def test_demo_bad_scene_is_one_line_exit_2(tmp_path, text, expected):
     path = tmp_path / "bad.yaml"
     path.write_text(text)
-    r = _run("demo", "--scene", str(path), "--out", str(tmp_path / "out"))
+    r = _run("demo", "--standing", "--scene", str(path), "--out", str(tmp_path / "out"))
     assert r.returncode == 2
     assert r.stderr.startswith(expected) and r.stderr.count("\n") == 1, r.stderr
     assert "Traceback" not in r.stderr
@@ -86,7 +114,7 @@ def test_demo_bad_scene_is_one_line_exit_2(tmp_path, text, expected):
 
 
 def test_demo_missing_scene_file(tmp_path):
-    r = _run("demo", "--scene", str(tmp_path / "absent.yaml"))
+    r = _run("demo", "--standing", "--scene", str(tmp_path / "absent.yaml"))
     assert r.returncode == 2 and r.stderr.startswith("error: scene: cannot read") and "Traceback" not in r.stderr
 
 

@@ -14,6 +14,7 @@ from oc_drake.adapters import DrakeRobotAdapter
 from oc_drake.assist import AssistCommand, AssistedController, AssistGains, joint_servo_targets, pack_joint_command, pelvis_wrench
 from oc_drake.models import g1
 from oc_drake.plan import Plan
+from oc_drake.state import ObjectStates
 from oc_drake.systems.contact_flow_sampler import control_tick
 from oc_drake.systems.profiling import timed_callback
 from oc_drake.systems.values import expect
@@ -32,6 +33,7 @@ class AssistedExecutor(LeafSystem):
         name: AssistedExecutor
         input_ports:
         - plan
+        - objects
         - plant_state
         - body_poses
         output_ports:
@@ -83,6 +85,7 @@ class AssistedExecutor(LeafSystem):
         self._adapter = DrakeRobotAdapter(plant, robot)
         self._nq = plant.num_positions()
         self.plan_input = self.DeclareAbstractInputPort("plan", AbstractValue.Make(None))
+        self.objects_input = self.DeclareAbstractInputPort("objects", AbstractValue.Make(None))
         self.plant_state_input = self.DeclareVectorInputPort("plant_state", plant.num_multibody_states())
         self.body_poses_input = self.DeclareAbstractInputPort("body_poses", plant.get_body_poses_output_port().Allocate())
         initial = np.concatenate([np.asarray(initial_positions, dtype=float), np.zeros(g1.NUM_JOINTS)])
@@ -125,7 +128,8 @@ class AssistedExecutor(LeafSystem):
     def command(self, context: Context) -> AssistCommand:
         """The command for the plan in ``context`` at its time (what the next 50 Hz update stores)."""
         plan = expect(self.plan_input.Eval(context), Plan, "plan")
-        return self.controller(plan.reference, plan.frame(control_tick(context.get_time())))
+        objects = expect(self.objects_input.Eval(context), ObjectStates, "objects")
+        return self.controller(plan.reference, plan.frame(control_tick(context.get_time())), objects)
 
     @timed_callback
     def _Update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:

@@ -195,6 +195,7 @@ def _build_physical_loop(  # type: ignore[no-untyped-def]
         )
         ex.set_name("assisted_executor")
         builder.Connect(cf.plan_output, ex.plan_input)
+        builder.Connect(objects.objects_output, ex.objects_input)
         builder.Connect(plant.get_state_output_port(), ex.plant_state_input)
         builder.Connect(plant.get_body_poses_output_port(), ex.body_poses_input)
         builder.Connect(ex.pelvis_wrench_output, plant.get_applied_spatial_force_input_port())

@@ -8,7 +8,7 @@ Completion is defined here, in one place, and in ``docs/tasks.md``:
 - push-suitcase, slide-box, kick-ball: the object's centre within the target's radius in x, y.
 
 A task succeeds (`task_success`) when every stage is complete at once, every task object is at
-rest (speed below 5 cm/s and 0.5 rad/s) and the robot is upright (pelvis above 0.45 m, tilted
+rest (its mean speed over the last 0.5 s below 5 cm/s and 0.5 rad/s) and the robot is upright (pelvis above 0.45 m, tilted
 less than 30 degrees). `TaskPlanner.current_stage` is the first
 stage that is not complete: after an earlier object was displaced (protocol III of the paper),
 that earlier stage is worked on again before the later ones.
@@ -38,6 +38,8 @@ REST_SPEED_M_S = 0.05
 """An object is at rest below this speed, m/s."""
 REST_ANGULAR_SPEED_RAD_S = 0.5
 """... and below this angular speed, rad/s."""
+REST_WINDOW_S = 0.5
+"""The window the rest speeds are averaged over, s."""
 UPRIGHT_MIN_PELVIS_HEIGHT_M = 0.45
 """The robot is upright with its pelvis above this height (a deep crouch is 0.5 m), m."""
 UPRIGHT_MAX_TILT_RAD = math.radians(30)
@@ -63,11 +65,20 @@ def robot_upright(robot: RobotState) -> bool:
     return float(robot.base_position[2]) > UPRIGHT_MIN_PELVIS_HEIGHT_M and tilt < UPRIGHT_MAX_TILT_RAD
 
 
-def objects_at_rest(objects: ObjectStates, names: tuple[str, ...]) -> bool:
-    """Whether every object in ``names`` moves slower than `REST_SPEED_M_S` and `REST_ANGULAR_SPEED_RAD_S`."""
+def objects_at_rest(before: ObjectStates, after: ObjectStates, names: tuple[str, ...], window_s: float) -> bool:
+    """Whether every object in ``names`` is at rest: its mean speeds from ``before`` to ``after`` (``window_s`` apart).
+
+    Below `REST_SPEED_M_S` and `REST_ANGULAR_SPEED_RAD_S`. Averaged, not instantaneous: a box resting on the floor under stiff point contact chatters at
+    0.02 to 0.04 m/s and 0.1 to 0.25 rad/s while its pose stays put to 0.1 mm (measured).
+    """
+    if window_s <= 0:
+        raise ValueError(f"window_s: must be positive, got {window_s!r}")
     for name in names:
-        v = objects.velocities[objects.names.index(name)]
-        if float(np.linalg.norm(v[:3])) >= REST_SPEED_M_S or float(np.linalg.norm(v[3:])) >= REST_ANGULAR_SPEED_RAD_S:
+        p0, p1 = before.pose(name), after.pose(name)
+        speed = float(np.linalg.norm(p1[:3] - p0[:3])) / window_s
+        R = quat_to_rotation(p1[3:]) @ quat_to_rotation(p0[3:]).T
+        turn = math.acos(float(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))) / window_s
+        if speed >= REST_SPEED_M_S or turn >= REST_ANGULAR_SPEED_RAD_S:
             return False
     return True
 
@@ -157,9 +168,13 @@ class TaskPlanner:
         """Whether every stage that counts at the end is complete (the objects' poses only; see `task_success`)."""
         return self.current_stage(objects, reached=len(self.task.stages) - 1) is None
 
-    def task_success(self, objects: ObjectStates, robot: RobotState) -> bool:
-        """The task's success at the end of a run: `success`, the task's objects at rest, the robot upright."""
-        return self.success(objects) and objects_at_rest(objects, self.object_names) and robot_upright(robot)
+    def task_success(self, objects: ObjectStates, before: ObjectStates, window_s: float, robot: RobotState) -> bool:
+        """The task's success at the end of a run: `success`, the objects at rest, the robot upright.
+
+        The objects' rest is judged over the last ``window_s``; ``before`` is their state then.
+        """
+        at_rest = objects_at_rest(before, objects, self.object_names, window_s)
+        return self.success(objects) and at_rest and robot_upright(robot)
 
     def plan_stage(self, index: int, robot: RobotState, objects: ObjectStates, *, replan: bool = False) -> Reference:
         """The reference of stage ``index`` from the current state, its object poses for every task object."""

@@ -99,6 +99,20 @@ def test_the_assisted_executor_walks_in_physics_with_a_bounded_assist(tmp_path):
     assert set(summary["systems_ms"]) >= {"assisted_executor", "cf_gen", "contact_flow_sampler"}
 
 
+def test_meshcat_draws_the_physical_loop_live_and_keeps_the_recording(tmp_path):
+    from pydrake.geometry import StartMeshcat
+
+    meshcat = StartMeshcat()
+    scene, task = _task("carry-box", 0)
+    summary = run_task(
+        scene, task, executor="assisted", out_dir=tmp_path, seed=0, max_time_s=0.3, progress=False, meshcat=meshcat
+    )
+    assert summary["sim_time_s"] == pytest.approx(0.3)
+    assert summary["wall_time_s"] >= 0.3 * 0.9  # paced at real time while someone may be watching
+    html = meshcat.StaticHtml()
+    assert len(html) > 100_000 and "g1" in html  # the robot's geometry and the recording
+
+
 def test_the_policy_executor_with_random_weights_runs_2s_in_physics(tmp_path):
     from oc_drake.policy.model import random_checkpoint
 
@@ -114,3 +128,23 @@ def test_the_policy_executor_with_random_weights_runs_2s_in_physics(tmp_path):
 
     with pytest.raises(InvalidSceneError, match="--checkpoint"):
         run_task(scene, task, executor="policy", checkpoint=tmp_path / "absent.pt2", out_dir=tmp_path / "r2", progress=False)
+
+
+_FAILS_TODAY = pytest.mark.xfail(
+    reason="issue 6 is open: the box swings in the hands and the carry is replanned until it runs out of time (docs/closed_loop.md)",
+    strict=False,
+)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 5, 8, 10, *(pytest.param(s, marks=_FAILS_TODAY) for s in (2, 4, 7, 9, 11))])
+def test_carry_box_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path):
+    """The issue's acceptance test over every floor seed of 0 to 11 (1, 3, 6 start on a table): 4 of 9 succeed today."""
+    scene, task = _task("carry-box", seed)
+    assert not any(o.kind == "table" for o in scene.objects)
+    summary = run_task(scene, task, executor="assisted", out_dir=tmp_path, seed=seed, max_time_s=150.0, progress=False)
+    parts = ("final_object_error_m", "objects_at_rest", "robot_upright", "replans")
+    assert summary["success"], {k: summary[k] for k in parts}
+    assert summary["final_object_error_m"] < 0.1 and summary["robot_upright"] and summary["objects_at_rest"]
+    # The assist is there, bounded, and reported: a mean force well under the robot's weight (about 340 N).
+    assert 0.0 < summary["mean_assist_force_N"] < 150.0
