@@ -390,16 +390,7 @@ def _diagram(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from oc_drake.run import run_task
 
-    if args.task in _CHAINS:
-        from oc_drake.tasks.chains import chain_scenario
-
-        scene, task = chain_scenario(args.task, args.seed)
-    else:
-        from oc_drake.planning.scenarios import random_scenario
-        from oc_drake.tasks.stages import single_skill_task
-
-        scene, goal = random_scenario(args.task, args.seed)
-        task = single_skill_task(goal)
+    scene, task = _scenario(args)
     meshcat = None
     if args.meshcat:
         if args.executor == "kinematic":

@@ -23,7 +23,7 @@ import numpy as np
 
 from oc_drake.models.scene import SceneSpec
 from oc_drake.planning.cfgen import CfGen, CfGenConfig, Goal
-from oc_drake.reference import Reference, reference_from_arrays
+from oc_drake.reference import Reference, quaternion_angle, reference_from_arrays
 from oc_drake.spatial import quat_to_rotation, yaw_of_rotation
 from oc_drake.state import ObjectStates, RobotState
 from oc_drake.tasks.task import Stage, Target, Task
@@ -76,8 +76,7 @@ def objects_at_rest(before: ObjectStates, after: ObjectStates, names: tuple[str,
     for name in names:
         p0, p1 = before.pose(name), after.pose(name)
         speed = float(np.linalg.norm(p1[:3] - p0[:3])) / window_s
-        R = quat_to_rotation(p1[3:]) @ quat_to_rotation(p0[3:]).T
-        turn = math.acos(float(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))) / window_s
+        turn = quaternion_angle(p0[3:], p1[3:]) / window_s
         if speed >= REST_SPEED_M_S or turn >= REST_ANGULAR_SPEED_RAD_S:
             return False
     return True
