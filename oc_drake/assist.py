@@ -132,23 +132,40 @@ class AssistCommand:
 
 
 def _clip_norm(v: FloatArray, bound: float) -> FloatArray:
-    n = float(np.linalg.norm(v))
+    from math import sqrt
+
+    n = sqrt(float(np.dot(v, v)))  # what np.linalg.norm computes for a vector
     return v * (bound / n) if n > bound else v
 
 
 def rotation_error(R_desired: FloatArray, R: FloatArray) -> FloatArray:
     """(3,) the rotation vector, world frame, that turns ``R`` into ``R_desired``, rad."""
-    E = R_desired @ R.T
-    angle = float(np.arccos(np.clip((np.trace(E) - 1.0) / 2.0, -1.0, 1.0)))
-    axis = np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
-    s = float(np.linalg.norm(axis))
+    # In Python floats: numpy's per-call cost dominates on 3 x 3 matrices (the physics-rate servo calls this).
+    from math import acos, nan, sqrt
+
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = np.asarray(R_desired, dtype=np.float64).tolist()
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = np.asarray(R, dtype=np.float64).tolist()
+    # E = R_desired R^T, E_ij = sum_k a_ik b_jk
+    e00 = a00 * b00 + a01 * b01 + a02 * b02
+    e01 = a00 * b10 + a01 * b11 + a02 * b12
+    e02 = a00 * b20 + a01 * b21 + a02 * b22
+    e10 = a10 * b00 + a11 * b01 + a12 * b02
+    e11 = a10 * b10 + a11 * b11 + a12 * b12
+    e12 = a10 * b20 + a11 * b21 + a12 * b22
+    e20 = a20 * b00 + a21 * b01 + a22 * b02
+    e21 = a20 * b10 + a21 * b11 + a22 * b12
+    e22 = a20 * b20 + a21 * b21 + a22 * b22
+    cos = (e00 + e11 + e22 - 1.0) / 2.0
+    angle = acos(1.0 if cos > 1.0 else -1.0 if cos < -1.0 else cos) if cos == cos else nan
+    x, y, z = e21 - e12, e02 - e20, e10 - e01
+    s = sqrt(x * x + y * y + z * z)
     if s < 1e-9:
         if angle < 1.0:
             return np.zeros(3)
-        M = (E + np.eye(3)) / 2.0  # a half turn: E = 2 a a^T - I
+        M = (np.array([[e00, e01, e02], [e10, e11, e12], [e20, e21, e22]]) + np.eye(3)) / 2.0  # a half turn: E = 2 a a^T - I
         i = int(np.argmax(np.diag(M)))
         return M[:, i] / np.sqrt(M[i, i]) * angle
-    return axis / s * angle
+    return np.array([x / s * angle, y / s * angle, z / s * angle])
 
 
 def combined_friction(a: float, b: float) -> float:
@@ -336,19 +353,58 @@ def pelvis_wrench(
         torso_position: (3,) the torso link's origin now, world, m (where the couple's force acts).
         gains: gains and bounds.
     """
-    p_t = target[0:3] + target[7:10] * elapsed_s
-    force = gains.kp_force * (p_t - position) + gains.kd_force * (target[7:10] - linear_velocity)
-    err = rotation_error(quat_to_rotation(target[3:7]), quat_to_rotation(quaternion)) + target[10:13] * elapsed_s
-    rate = target[10:13] - angular_velocity
-    r = np.asarray(torso_position, dtype=float) - position
-    axis = r / max(float(np.linalg.norm(r)), 1e-9)
-    tilt = gains.kp_tilt * err + gains.kd_tilt * rate
-    tilt = tilt - (tilt @ axis) * axis
-    yaw = gains.kp_yaw * err + gains.kd_yaw * rate
-    yaw = (yaw @ axis) * axis
-    total = tilt + yaw
-    n = float(np.linalg.norm(total))
-    if n > gains.max_torque:
-        tilt, yaw, total = tilt * (gains.max_torque / n), yaw * (gains.max_torque / n), total * (gains.max_torque / n)
-    couple = np.cross(tilt, r) / max(float(r @ r), 1e-9)  # r x couple = tilt
-    return AssistWrench(_clip_norm(force, gains.max_force), total, couple, yaw)
+    # In Python floats, element by element as the numpy form computes them: on 3-vectors numpy's
+    # per-call cost dominates (this runs at the physics rate).
+    from math import sqrt
+
+    g = gains
+    e = float(elapsed_s)
+    px, py, pz, qw, qx, qy, qz, vx, vy, vz, wx, wy, wz = np.asarray(target, dtype=np.float64).tolist()
+    x0, x1, x2 = np.asarray(position, dtype=np.float64).tolist()
+    v0, v1, v2 = np.asarray(linear_velocity, dtype=np.float64).tolist()
+    w0, w1, w2 = np.asarray(angular_velocity, dtype=np.float64).tolist()
+    t0, t1, t2 = np.asarray(torso_position, dtype=np.float64).tolist()
+    force = np.array(
+        [
+            g.kp_force * (px + vx * e - x0) + g.kd_force * (vx - v0),
+            g.kp_force * (py + vy * e - x1) + g.kd_force * (vy - v1),
+            g.kp_force * (pz + vz * e - x2) + g.kd_force * (vz - v2),
+        ]
+    )
+
+    def rotation(w: float, x: float, y: float, z: float) -> FloatArray:
+        """`quat_to_rotation` of one quaternion."""
+        ww, xx, yy, zz = w * w, x * x, y * y, z * z
+        xy, xz, yz, wx_, wy_, wz_ = x * y, x * z, y * z, w * x, w * y, w * z
+        return np.array(
+            [
+                [ww + xx - yy - zz, 2.0 * (xy - wz_), 2.0 * (xz + wy_)],
+                [2.0 * (xy + wz_), ww - xx + yy - zz, 2.0 * (yz - wx_)],
+                [2.0 * (xz - wy_), 2.0 * (yz + wx_), ww - xx - yy + zz],
+            ]
+        )
+
+    q = np.asarray(quaternion, dtype=np.float64).tolist()
+    r0, r1, r2 = rotation_error(rotation(qw, qx, qy, qz), rotation(q[0], q[1], q[2], q[3])).tolist()
+    err = (r0 + wx * e, r1 + wy * e, r2 + wz * e)
+    rate = (wx - w0, wy - w1, wz - w2)
+    r = (t0 - x0, t1 - x1, t2 - x2)
+    rr = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
+    length = max(sqrt(rr), 1e-9)
+    axis = (r[0] / length, r[1] / length, r[2] / length)
+    tilt = [g.kp_tilt * err[i] + g.kd_tilt * rate[i] for i in range(3)]
+    along = tilt[0] * axis[0] + tilt[1] * axis[1] + tilt[2] * axis[2]
+    tilt = [tilt[i] - along * axis[i] for i in range(3)]
+    yaw = [g.kp_yaw * err[i] + g.kd_yaw * rate[i] for i in range(3)]
+    along = yaw[0] * axis[0] + yaw[1] * axis[1] + yaw[2] * axis[2]
+    yaw = [along * axis[i] for i in range(3)]
+    total = [tilt[i] + yaw[i] for i in range(3)]
+    n = sqrt(total[0] * total[0] + total[1] * total[1] + total[2] * total[2])
+    if n > g.max_torque:
+        k = g.max_torque / n
+        tilt, yaw, total = [v * k for v in tilt], [v * k for v in yaw], [v * k for v in total]
+    d = max(rr, 1e-9)
+    couple = np.array(
+        [(tilt[1] * r[2] - tilt[2] * r[1]) / d, (tilt[2] * r[0] - tilt[0] * r[2]) / d, (tilt[0] * r[1] - tilt[1] * r[0]) / d]
+    )  # r x couple = tilt
+    return AssistWrench(_clip_norm(force, g.max_force), np.array(total), couple, np.array(yaw))

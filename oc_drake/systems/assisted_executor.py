@@ -82,6 +82,13 @@ class AssistedExecutor(LeafSystem):
         pelvis = plant.GetBodyByName(g1.BASE_BODY, robot)
         self._pelvis = pelvis.index()
         self._torso = plant.GetBodyByName(g1.TORSO_BODY, robot).index()
+        self._torso_row = int(self._torso)
+        self._zero3 = np.zeros(3)
+        self._wrench = [ExternallyAppliedSpatialForce(), ExternallyAppliedSpatialForce()]
+        """_CalcWrench's two forces (pelvis, torso): their bodies and points are fixed, their wrenches set at each call."""
+        for force, body in zip(self._wrench, (self._pelvis, self._torso), strict=True):
+            force.body_index = body
+            force.p_BoBq_B = np.zeros(3)
         self._adapter = DrakeRobotAdapter(plant, robot)
         self._nq = plant.num_positions()
         self.plan_input = self.DeclareAbstractInputPort("plan", AbstractValue.Make(None))
@@ -115,15 +122,10 @@ class AssistedExecutor(LeafSystem):
 
     def _CalcWrench(self, context: Context, output: AbstractValue) -> None:
         a = context.get_discrete_state(self._assist).value()
-        pelvis = ExternallyAppliedSpatialForce()
-        pelvis.body_index = self._pelvis
-        pelvis.p_BoBq_B = np.zeros(3)
+        pelvis, torso = self._wrench  # set_value copies them into the output
         pelvis.F_Bq_W = SpatialForce(tau=a[11:14], f=a[0:3] - a[8:11])
-        torso = ExternallyAppliedSpatialForce()
-        torso.body_index = self._torso
-        torso.p_BoBq_B = np.zeros(3)
-        torso.F_Bq_W = SpatialForce(tau=np.zeros(3), f=a[8:11])
-        output.set_value([pelvis, torso])
+        torso.F_Bq_W = SpatialForce(tau=self._zero3, f=a[8:11])
+        output.set_value(self._wrench)
 
     def command(self, context: Context) -> AssistCommand:
         """The command for the plan in ``context`` at its time (what the next 50 Hz update stores)."""
@@ -142,21 +144,25 @@ class AssistedExecutor(LeafSystem):
 
     @timed_callback
     def _UpdateServo(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
-        previous = context.get_discrete_state(self._assist).value()
+        from math import sqrt
+
+        f0, f1, f2, t0, t1, t2, impulse_f, impulse_t = context.get_discrete_state(self._assist).value()[:8].tolist()
         # The wrench just ending was held for one physics step: add its norm x 5 ms to the impulses.
-        impulse_f = previous[6] + float(np.linalg.norm(previous[0:3])) * PHYSICS_TIME_STEP_S
-        impulse_t = previous[7] + float(np.linalg.norm(previous[3:6])) * PHYSICS_TIME_STEP_S
-        wrench = np.zeros(12)
+        impulse_f += sqrt(f0 * f0 + f1 * f1 + f2 * f2) * PHYSICS_TIME_STEP_S
+        impulse_t += sqrt(t0 * t0 + t1 * t1 + t2 * t2) * PHYSICS_TIME_STEP_S
+        a = np.zeros(ASSIST_SIZE)  # force, torque, the two impulses, couple force, yaw torque
+        a[6], a[7] = impulse_f, impulse_t
         if context.get_discrete_state(self._started).value()[0] > 0.5:  # nothing to track before the first tick
             command = context.get_discrete_state(self._command).value()
             n = 4 * g1.NUM_JOINTS
             elapsed = context.get_time() - command[-1]
             x = self.plant_state_input.Eval(context)
             state = self._adapter.from_vectors(x[: self._nq], x[self._nq :])
-            targets = joint_servo_targets(command[:n], elapsed, state.joint_positions, self.gains)
-            desired = np.concatenate([targets, command[2 * g1.NUM_JOINTS : 3 * g1.NUM_JOINTS]])
+            desired = np.empty(2 * g1.NUM_JOINTS)
+            desired[: g1.NUM_JOINTS] = joint_servo_targets(command[:n], elapsed, state.joint_positions, self.gains)
+            desired[g1.NUM_JOINTS :] = command[2 * g1.NUM_JOINTS : 3 * g1.NUM_JOINTS]
             discrete_state.get_mutable_vector(self._desired).SetFromVector(desired)
-            torso = self.body_poses_input.Eval(context)[int(self._torso)].translation()
+            torso = self.body_poses_input.Eval(context)[self._torso_row].translation()
             w = pelvis_wrench(
                 command[n : n + 13],
                 elapsed,
@@ -167,7 +173,6 @@ class AssistedExecutor(LeafSystem):
                 torso,
                 self.gains,
             )
-            wrench = np.concatenate([w.force, w.torque, w.couple_force, w.yaw_torque])
-        a = np.concatenate([wrench[:6], [impulse_f, impulse_t], wrench[6:]])
+            a[0:3], a[3:6], a[8:11], a[11:14] = w.force, w.torque, w.couple_force, w.yaw_torque
         discrete_state.get_mutable_vector(self._assist).SetFromVector(a)
         return EventStatus.Succeeded()
