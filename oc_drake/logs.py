@@ -23,6 +23,7 @@ a non-finite value is written as ``null`` (strict JSON has no NaN) and reads bac
 from __future__ import annotations
 
 import json
+import math
 import os
 import struct
 from collections.abc import Iterator, Sequence
@@ -54,6 +55,8 @@ WORLD_FRAME = "world"
 """The parent frame of every ``/tf`` transform."""
 
 _NUMBER = {"type": ["number", "null"]}
+_ENCODE = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+"""A message as compact strict JSON (floats in Python's shortest round-trip ``repr``)."""
 
 
 def _array(size: int | None, description: str) -> dict[str, Any]:
@@ -192,26 +195,62 @@ TOPICS: tuple[str, ...] = tuple(topic for topic, _, _ in _TOPICS)
 
 def log_time_ns(t: float) -> int:
     """Simulation time ``t`` (s) as an MCAP log time (integer ns); a `ValueError` if negative or not finite."""
-    if not np.isfinite(t) or t < 0:
+    if not math.isfinite(t) or t < 0:
         raise ValueError(f"log time must be a finite time >= 0 s, got {t!r}")
     return int(round(float(t) * 1e9))
 
 
 def _floats(values: ArrayLike, shape: tuple[int, ...], what: str) -> list[Any]:
-    """``values`` as nested Python floats of ``shape``, non-finite values as ``None``."""
+    """``values`` as nested Python floats of ``shape`` (a non-finite value stays: `_write` writes it as ``null``)."""
     a = np.asarray(values, dtype=np.float64)
     if a.shape != shape:
         raise ValueError(f"{what}: expected shape {shape}, got {a.shape}")
-    if np.all(np.isfinite(a)):
-        return a.tolist()
-    out = a.astype(object)
-    out[~np.isfinite(a)] = None
-    return out.tolist()
+    return a.tolist()  # type: ignore[no-any-return]
 
 
-def _transform(ns: int, child: str, position: ArrayLike, quaternion: ArrayLike) -> dict[str, Any]:
-    p = _floats(position, (3,), f"{child} position")
-    w, x, y, z = _floats(quaternion, (4,), f"{child} quaternion")
+def _nulls(message: Any) -> Any:
+    """``message`` with every non-finite float replaced by ``None`` (strict JSON has no NaN)."""
+    if isinstance(message, float):
+        return message if math.isfinite(message) else None
+    if isinstance(message, dict):
+        return {k: _nulls(v) for k, v in message.items()}
+    if isinstance(message, list):
+        return [_nulls(v) for v in message]
+    return message
+
+
+def _quaternions(rotations: FloatArray) -> list[list[float]]:
+    """`spatial.rotation_to_quat` of (B, 3, 3) rotations as (w, x, y, z) lists, the same operations in Python floats.
+
+    numpy's per-call cost dominates on a few 3 x 3 matrices; a non-finite entry falls back to numpy.
+    """
+    flat = rotations.reshape(-1).tolist()
+    if not math.isfinite(sum(flat)):
+        return rotation_to_quat(rotations).tolist()  # type: ignore[no-any-return]
+    out = []
+    for i in range(0, len(flat), 9):
+        m00, m01, m02, m10, m11, m12, m20, m21, m22 = flat[i : i + 9]
+        t = (1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22)
+        k = max(range(4), key=t.__getitem__)  # the first largest, as np.argmax
+        s = math.sqrt(max(t[k], 1e-300)) * 2
+        if k == 0:
+            q = [s / 4, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s]
+        elif k == 1:
+            q = [(m21 - m12) / s, s / 4, (m01 + m10) / s, (m02 + m20) / s]
+        elif k == 2:
+            q = [(m02 - m20) / s, (m01 + m10) / s, s / 4, (m12 + m21) / s]
+        else:
+            q = [(m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, s / 4]
+        if q[0] < 0:
+            q = [-v for v in q]
+        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        out.append([v / n for v in q])
+    return out
+
+
+def _transform(ns: int, child: str, p: list[float], q: list[float]) -> dict[str, Any]:
+    """One ``foxglove.FrameTransform``: position ``p`` (3) and quaternion ``q`` (w, x, y, z), Python floats."""
+    w, x, y, z = q
     return {
         "timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000},
         "parent_frame_id": WORLD_FRAME,
@@ -250,20 +289,25 @@ class RunLogWriter:
         if self._stream is None:
             raise RuntimeError(f"run log {self.path} is closed")
         ns = log_time_ns(t)
-        data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
-        self._writer.add_message(channel_id=self._channels[topic], log_time=ns, data=data, publish_time=ns)
+        try:
+            text = _ENCODE(message)
+        except ValueError:  # a non-finite float: written as null
+            text = _ENCODE(_nulls(message))
+        self._writer.add_message(channel_id=self._channels[topic], log_time=ns, data=text.encode(), publish_time=ns)
         return ns
 
     def write_robot(self, t: float, snapshot: RobotSnapshot) -> None:
         """``/robot/state`` and the ``/tf`` of the pelvis and the tracked bodies at time ``t`` (s)."""
         s = snapshot.state
+        base_position = _floats(s.base_position, (3,), "base_position")
+        base_quaternion = _floats(s.base_quaternion, (4,), "base_quaternion")
         ns = self._write(
             ROBOT_TOPIC,
             t,
             {
                 "time": float(t),
-                "base_position": _floats(s.base_position, (3,), "base_position"),
-                "base_quaternion": _floats(s.base_quaternion, (4,), "base_quaternion"),
+                "base_position": base_position,
+                "base_quaternion": base_quaternion,
                 "base_linear_velocity": _floats(s.base_linear_velocity, (3,), "base_linear_velocity"),
                 "base_angular_velocity": _floats(s.base_angular_velocity, (3,), "base_angular_velocity"),
                 "joint_positions": _floats(s.joint_positions, (g1.NUM_JOINTS,), "joint_positions"),
@@ -277,9 +321,11 @@ class RunLogWriter:
             raise ValueError(
                 f"bodies: expected positions ({n}, 3) and rotations ({n}, 3, 3), got {positions.shape}, {rotations.shape}"
             )
-        quats = rotation_to_quat(rotations)
-        transforms = [_transform(ns, g1.BASE_BODY, s.base_position, s.base_quaternion)]
-        transforms += [_transform(ns, name, positions[i], quats[i]) for i, name in enumerate(g1.TRACKED_BODIES)]
+        transforms = [_transform(ns, g1.BASE_BODY, base_position, base_quaternion)]
+        transforms += [
+            _transform(ns, name, p, q)
+            for name, p, q in zip(g1.TRACKED_BODIES, positions.tolist(), _quaternions(rotations), strict=True)
+        ]
         self._write(TF_TOPIC, t, {"transforms": transforms})
 
     def write_objects(self, t: float, objects: ObjectStates) -> None:
@@ -288,9 +334,10 @@ class RunLogWriter:
         poses = np.asarray(objects.poses, dtype=np.float64)
         if not names and poses.size == 0:
             poses = poses.reshape(0, 7)
-        ns = self._write(OBJECTS_TOPIC, t, {"names": names, "poses": _floats(poses, (len(names), 7), "poses")})
+        rows = _floats(poses, (len(names), 7), "poses")
+        ns = self._write(OBJECTS_TOPIC, t, {"names": names, "poses": rows})
         if names:
-            transforms = [_transform(ns, name, poses[i, :3], poses[i, 3:]) for i, name in enumerate(names)]
+            transforms = [_transform(ns, name, row[:3], row[3:]) for name, row in zip(names, rows, strict=True)]
             self._write(TF_TOPIC, t, {"transforms": transforms})
 
     def write_flow(self, t: float, vector: ArrayLike) -> None:
