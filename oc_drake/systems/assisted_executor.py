@@ -123,8 +123,10 @@ class AssistedExecutor(LeafSystem):
     def _CalcWrench(self, context: Context, output: AbstractValue) -> None:
         a = context.get_discrete_state(self._assist).value()
         pelvis, torso = self._wrench  # set_value copies them into the output
-        pelvis.F_Bq_W = SpatialForce(tau=a[11:14], f=a[0:3] - a[8:11])
-        torso.F_Bq_W = SpatialForce(tau=self._zero3, f=a[8:11])
+        # (torque, force) of each: on the pelvis the yaw torque and the force less the couple's half, on the torso that half
+        v = np.concatenate((a[11:14], a[0:3] - a[8:11], self._zero3, a[8:11]))
+        pelvis.F_Bq_W = SpatialForce(v[:6])
+        torso.F_Bq_W = SpatialForce(v[6:])
         output.set_value(self._wrench)
 
     def command(self, context: Context) -> AssistCommand:
@@ -150,8 +152,6 @@ class AssistedExecutor(LeafSystem):
         # The wrench just ending was held for one physics step: add its norm x 5 ms to the impulses.
         impulse_f += sqrt(f0 * f0 + f1 * f1 + f2 * f2) * PHYSICS_TIME_STEP_S
         impulse_t += sqrt(t0 * t0 + t1 * t1 + t2 * t2) * PHYSICS_TIME_STEP_S
-        a = np.zeros(ASSIST_SIZE)  # force, torque, the two impulses, couple force, yaw torque
-        a[6], a[7] = impulse_f, impulse_t
         if context.get_discrete_state(self._started).value()[0] > 0.5:  # nothing to track before the first tick
             command = context.get_discrete_state(self._command).value()
             n = 4 * g1.NUM_JOINTS
@@ -173,6 +173,10 @@ class AssistedExecutor(LeafSystem):
                 torso,
                 self.gains,
             )
-            a[0:3], a[3:6], a[8:11], a[11:14] = w.force, w.torque, w.couple_force, w.yaw_torque
+            # force, torque, the two impulses, couple force, yaw torque
+            a = np.concatenate((w.force, w.torque, (impulse_f, impulse_t), w.couple_force, w.yaw_torque))
+        else:
+            a = np.zeros(ASSIST_SIZE)
+            a[6], a[7] = impulse_f, impulse_t
         discrete_state.get_mutable_vector(self._assist).SetFromVector(a)
         return EventStatus.Succeeded()
