@@ -42,11 +42,19 @@ class DrakeRobotAdapter:
         self._nq, self._nv = plant.num_positions(), plant.num_velocities()
 
     def from_vectors(self, q: NDArray[np.float64], v: NDArray[np.float64]) -> RobotState:
-        """The `RobotState` in the plant's full position and velocity vectors (nq,) and (nv,)."""
+        """The `RobotState` in the plant's full position and velocity vectors (nq,) and (nv,).
+
+        The base quaternion comes out normalised. A discrete `MultibodyPlant` lets the length of
+        a floating body's quaternion drift (Drake issue 14800: it normalises before every use, but
+        never in the state): in the assisted carry it grew to 1.037 by 80 s and 1.074 by 150 s
+        (measured), and our numpy kinematics, which take a unit quaternion, then put the feet 5 cm
+        under the floor.
+        """
         qb, vb = self._q_base, self._v_base
+        quat = q[qb : qb + 4]
         return RobotState(
             base_position=q[qb + 4 : qb + 7].copy(),
-            base_quaternion=q[qb : qb + 4].copy(),
+            base_quaternion=quat / np.sqrt(quat @ quat),
             base_linear_velocity=v[vb + 3 : vb + 6].copy(),
             base_angular_velocity=v[vb : vb + 3].copy(),
             joint_positions=q[self._q_joint].copy(),

@@ -161,7 +161,7 @@ def test_robot_state_round_trips_through_both_adapters(drake_scene, mujoco_scene
     for state in _random_states(20, seed=1):
         drake_adapter.set_state(pc, state)
         back = drake_adapter.robot_state(pc)
-        assert back.allclose(state, atol=0.0), "Drake round trip is not exact"
+        assert back.allclose(state, atol=1e-15), "Drake round trip is not exact (up to the quaternion's normalisation)"
         mj_adapter.set_state(data, state)
         back = mj_adapter.robot_state(data)
         # Positions and the world-frame linear velocity are copied; the angular velocity is rotated
@@ -214,3 +214,22 @@ def test_rotation_quaternion_helpers_round_trip():
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     q *= np.sign(q[:, :1])
     np.testing.assert_allclose(rotation_to_quat(quat_to_rotation(q)), q, atol=1e-12)
+
+
+def test_drake_adapter_normalises_a_drifted_base_quaternion(drake_scene):
+    # A discrete plant lets the quaternion's length drift (Drake issue 14800); Drake normalises it
+    # before use, and so must the RobotState read from the state vector.
+    scene, _, context = drake_scene
+    pc = scene.plant.GetMyContextFromRoot(context.Clone())
+    adapter = DrakeRobotAdapter(scene.plant, scene.robot)
+    state = _random_states(1, seed=3)[0]
+    adapter.set_state(pc, state)
+    q = scene.plant.GetPositions(pc).copy()
+    base = scene.plant.GetBodyByName(g1.BASE_BODY, scene.robot)
+    start = base.floating_positions_start()
+    q[start : start + 4] *= 1.07
+    scene.plant.SetPositions(pc, q)
+    back = adapter.robot_state(pc)
+    assert np.linalg.norm(back.base_quaternion) == pytest.approx(1.0, abs=1e-15)
+    X = scene.plant.EvalBodyPoseInWorld(pc, base)
+    np.testing.assert_allclose(quat_to_rotation(back.base_quaternion), X.rotation().matrix(), atol=1e-12)
