@@ -91,6 +91,14 @@ CARRY_PALM_HEIGHT = 0.85
 """Palm height while carrying, m."""
 LIFT_CLEARANCE = 0.10
 """Minimum rise of a lifted object above where it was, m."""
+HANDS_AT_OBJECT = 0.1
+"""The palms' midpoint within this much (m) of an object's largest half extent from its centre: the hands are at it."""
+RELEASE_FALLBACKS: tuple[tuple[float, bool], ...] = (
+    (PRE_GRASP_CLEARANCE, True),
+    (PRE_GRASP_CLEARANCE / 2, True),
+    (PRE_GRASP_CLEARANCE / 2, False),
+)
+"""(clearance m, balanced) of the release keyframes tried in turn after a place (see `CfGen._release_keyframe`)."""
 MAX_GRASP_HEIGHT = 1.25
 """Highest palm target the G1 can reach, m; above it a plan is refused before any IK."""
 NOMINAL_HEIGHT = standing_base_height(g1.NOMINAL_POSES[g1.DEFAULT_POSE])
@@ -242,10 +250,35 @@ class CfGen:
             robot.joint_positions.copy(),
             objects.pose(object_name)[None].copy(),
         )
-        phases = self._standing_phases(start)
+        phases = self._let_go(start, object_name)
+        phases += self._standing_phases(phases[-1].end if phases else start)
         if not phases:
             return hold_reference(start, 1, object_names=(object_name,))
         return build_reference(start, phases, limits=self.config.limits, object_names=(object_name,), stage=stage)
+
+    def _let_go(self, start: Keyframe, object_name: str) -> list[Phase]:
+        """A release before standing up when the palms are still at the object (none otherwise, or if out of reach).
+
+        A task can complete while the hands still touch the object (a replan finds the box on its
+        target mid-place); standing straight up from there drags the box along (seen in physics:
+        the task undone by its own stand-up).
+        """
+        spec = self.scene.object(object_name)
+        pose = start.object_poses[0]
+        obj = ObjectGeometry.from_pose(spec.kind, pose, np.array(spec.half_extents))
+        left, right = self._palms(start)
+        if float(np.linalg.norm((left + right) / 2 - obj.position)) > float(np.max(obj.half_extents)) + HANDS_AT_OBJECT:
+            return []
+        lateral = left - right
+        lateral[2] = 0.0
+        n = lateral / max(float(np.linalg.norm(lateral)), 1e-9)
+        yaw = _yaw_of_quat(start.pelvis_quaternion)
+        approach = np.array([np.cos(yaw), np.sin(yaw)])
+        at = HandAnchor(approach, start.pelvis_position[:2], left, right, -n, n, -1, None)
+        try:
+            return [Phase("recover", self._release_keyframe(start, yaw, at, skill="stand", object_pose=pose), HANDS_OFF)]
+        except PlanningError:
+            return []  # stand up as the hands are: a failed release is no reason not to stand
 
     def replan(self, robot: RobotState, objects: ObjectStates, goal: Goal, *, stage: int = 0) -> Reference:
         """A new plan from any state mid-skill.
@@ -640,18 +673,32 @@ class CfGen:
             balanced=True,
         )
         phases.append(Phase("crouch_place", place, HANDS_ON))
-        release = self._hands_keyframe(
-            place,
-            yaw,
-            replace(place_anchor.offset(PRE_GRASP_CLEARANCE), tangents=None),
-            skill=skill,
-            phase="recover",
-            object_pose=placed_pose,
-            balanced=True,
-        )
+        release = self._release_keyframe(place, yaw, place_anchor, skill=skill, object_pose=placed_pose)
         stand = self._stand_keyframe(release, skill=skill, phase="recover", object_pose=placed_pose)
         phases += [Phase("recover", release, HANDS_OFF), Phase("recover", stand, HANDS_OFF)]
         return phases
+
+    def _release_keyframe(
+        self, place: Keyframe, yaw: float, anchor: HandAnchor, *, skill: str, object_pose: FloatArray
+    ) -> Keyframe:
+        """The hands let go after a place: the palms `PRE_GRASP_CLEARANCE` back out along their normals.
+
+        From a posture physics left the robot in (a replan while holding: the hands at different
+        heights, the box turned in them), that release can be out of reach; then the palms back out
+        by half as much, and last without the centre of mass held over the feet (the box still
+        stands on its support, and the hands are about to leave it).
+        """
+        error: PlanningError | None = None
+        for clearance, balanced in RELEASE_FALLBACKS:
+            try:
+                return self._hands_keyframe(
+                    place, yaw, replace(anchor.offset(clearance), tangents=None), skill=skill, phase="recover",
+                    object_pose=object_pose, balanced=balanced,
+                )  # fmt: skip
+            except PlanningError as e:
+                error = error or e
+        assert error is not None
+        raise error
 
     def _support_under(self, obj: ObjectGeometry):  # type: ignore[no-untyped-def]
         """The static prop the object rests on (its top within 2 cm of the object's bottom, under its centre), if any."""

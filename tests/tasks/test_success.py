@@ -65,3 +65,23 @@ def test_stand_up_rises_from_a_crouch_and_holds_when_already_standing():
     up = planner.stand_up(low, objects)
     assert up.num_frames > 10 and up.pelvis_position[-1, 2] > low.base_position[2] + 0.1
     assert not up.contacts[:, :2].any()  # hands off while standing up
+
+
+def test_stand_up_with_the_hands_at_the_box_lets_go_before_rising():
+    # A task can complete with the palms still on the box (a replan finds it on its target mid-place):
+    # the stand-up first backs the palms out sideways, then rises (standing straight up dragged the box).
+    scene, goal = random_scenario("carry-box", 0)
+    planner = TaskPlanner(scene, single_skill_task(goal))
+    objects = object_states_from_scene(scene)
+    carry = planner.plan_stage(0, robot_state_from_scene(scene), objects)
+    k = max(i for i in range(carry.num_frames) if carry.phase_name(i) == "crouch_grasp")  # palms on the box
+    at_box = RobotState.standing(carry.joint_positions[k], carry.pelvis_position[k], carry.pelvis_quaternion[k])
+    up = planner.stand_up(at_box, objects)
+    assert up.phase_name(0) == "recover"
+    released = max(i for i in range(up.num_frames) if up.phase_name(i) == "recover")
+    left0, right0 = planner.cfgen._palms(up.keyframe(0))
+    left1, right1 = planner.cfgen._palms(up.keyframe(released))
+    assert np.linalg.norm(left1 - right1) > np.linalg.norm(left0 - right0) + 0.05  # the palms backed out
+    assert up.pelvis_position[released, 2] < up.pelvis_position[0, 2] + 0.05  # before rising
+    assert up.pelvis_position[-1, 2] > up.pelvis_position[0, 2] + 0.1
+    assert not up.contacts[:, :2].any()
