@@ -20,9 +20,9 @@ from oc_drake.tasks.stages import TaskPlanner
 from oc_drake.timing import CONTROL_PERIOD_S
 
 PHASE_CHECK_DEVIATION = 0.05
+"""At a phase boundary, an object this far (m-equivalent) from its predicted pose triggers a replan (default)."""
 REPLAN_RETRY_TICKS = 25
 """Ticks (0.5 s) to wait after a replan fails before trying again (a CF-Gen plan costs about 0.2 s of wall time)."""
-"""At a phase boundary, an object this far (m-equivalent) from its predicted pose triggers a replan."""
 
 
 @dataclass(frozen=True)
@@ -77,16 +77,20 @@ class CfGenSystem(LeafSystem):
     The stage machine (`TaskPlanner.current_stage`): when the plan's last frame is reached, or
     the current stage's object reaches its target, the next stage that is not complete is
     planned; a stage whose placed object was displaced is planned again. A monitor request, or a
-    phase that ends with the object more than 5 cm off its prediction, replans the current
-    stage from the current state.
+    phase that ends with the object more than ``phase_check_deviation`` off its prediction,
+    replans the current stage from the current state.
 
     Args:
         planner: the task planner (CF-Gen for the scene and the task).
+        phase_check_deviation: the phase-boundary check's threshold (`oc_drake.monitor.object_deviation`, m).
     """
 
-    def __init__(self, *, planner: TaskPlanner) -> None:
+    def __init__(self, *, planner: TaskPlanner, phase_check_deviation: float = PHASE_CHECK_DEVIATION) -> None:
         super().__init__()
+        if not (np.isfinite(phase_check_deviation) and phase_check_deviation > 0):
+            raise ValueError(f"phase_check_deviation: must be positive and finite, got {phase_check_deviation!r}")
         self._planner = planner
+        self.phase_check_deviation = float(phase_check_deviation)
         self.robot_input = self.DeclareAbstractInputPort("robot", AbstractValue.Make(None))
         self.objects_input = self.DeclareAbstractInputPort("objects", AbstractValue.Make(None))
         self.replan_request_input = self.DeclareVectorInputPort("replan_request", 1)
@@ -191,7 +195,7 @@ class CfGenSystem(LeafSystem):
             elif phase != status.last_phase and frame > 0:
                 predicted = ref.object_poses[frame]
                 observed = np.array([objects.pose(n) for n in ref.object_names])
-                if len(observed) and float(np.max(object_deviation(observed, predicted, 0.25))) > PHASE_CHECK_DEVIATION:
+                if len(observed) and float(np.max(object_deviation(observed, predicted, 0.25))) > self.phase_check_deviation:
                     new, status = self._start_stage(
                         tick, robot, objects, status, f"replan: object off-plan after {status.last_phase}", replan=True
                     )

@@ -23,7 +23,7 @@ from oc_drake.monitor import MonitorConfig
 from oc_drake.planning.cfgen import CfGenConfig, object_states_from_scene, robot_state_from_scene
 from oc_drake.reference import MotionLimits
 from oc_drake.systems.assisted_executor import AssistedExecutor
-from oc_drake.systems.cf_gen import CfGenSystem
+from oc_drake.systems.cf_gen import PHASE_CHECK_DEVIATION, CfGenSystem
 from oc_drake.systems.contact_flow_sampler import ContactFlowSampler
 from oc_drake.systems.failure_monitor import FailureMonitorSystem
 from oc_drake.systems.kinematic_executor import KinematicExecutor
@@ -63,7 +63,9 @@ def build_kinematic_loop(
     builder = DiagramBuilder()
     ex = builder.AddSystem(KinematicExecutor(robot=robot_state_from_scene(scene), objects=object_states_from_scene(scene)))
     ex.set_name("kinematic_executor")
-    planner, cf, sampler, mon = _add_planning(builder, scene, task, config, monitor, ex.robot_output, ex.objects_output)
+    planner, cf, sampler, mon = _add_planning(
+        builder, scene, task, config, monitor, PHASE_CHECK_DEVIATION, ex.robot_output, ex.objects_output
+    )
     builder.Connect(cf.plan_output, ex.plan_input)
     logger = None
     if log_path is not None:
@@ -74,11 +76,11 @@ def build_kinematic_loop(
 
 
 def _add_planning(  # type: ignore[no-untyped-def]
-    builder: DiagramBuilder, scene: SceneSpec, task: Task, config, monitor, robot_port, objects_port
+    builder: DiagramBuilder, scene: SceneSpec, task: Task, config, monitor, phase_check: float, robot_port, objects_port
 ) -> tuple[TaskPlanner, CfGenSystem, ContactFlowSampler, FailureMonitorSystem]:
     """CF-Gen, the sampler and the monitor, wired to each other and to the robot and object ports."""
     planner = TaskPlanner(scene, task, config)
-    cf = builder.AddSystem(CfGenSystem(planner=planner))
+    cf = builder.AddSystem(CfGenSystem(planner=planner, phase_check_deviation=phase_check))
     cf.set_name("cf_gen")
     sampler = builder.AddSystem(ContactFlowSampler())
     sampler.set_name("contact_flow_sampler")
@@ -119,9 +121,15 @@ def build_policy_loop(
     log_path: Path | None = None,
     config: CfGenConfig | None = None,
     meshcat: Meshcat | None = None,
+    monitor: MonitorConfig | None = None,
 ) -> ClosedLoop:
-    """The plant (robot and objects, PD actuators, 0.005 s) driven by the CF-Track policy in the closed loop."""
-    return _build_physical_loop(scene, task, "policy", checkpoint=checkpoint, log_path=log_path, config=config, meshcat=meshcat)
+    """The plant (robot and objects, PD actuators, 0.005 s) driven by the CF-Track policy in the closed loop.
+
+    ``monitor`` defaults to `PHYSICAL_MONITOR`.
+    """
+    return _build_physical_loop(
+        scene, task, "policy", checkpoint=checkpoint, log_path=log_path, config=config, meshcat=meshcat, monitor=monitor
+    )
 
 
 ASSISTED_LIMITS = MotionLimits(pelvis_acceleration=0.75, pelvis_jerk=4.0, object_velocity=0.25)
@@ -132,6 +140,20 @@ its planned height, measured); at 0.25 m/s the box followed its planned height w
 """
 
 
+PHYSICAL_MONITOR = MonitorConfig(threshold=0.25)
+"""The failure monitor of the physical loops: 25 cm (m-equivalent, yaw at 0.25 m/rad) where the kinematic loop uses 15.
+
+In physics the robot lags its plan (a held box trailed its prediction by 4 to 12 cm over a
+transport, measured) and carries a box tilted by about 20 degrees in its hands. At 15 cm that
+lag read as a failure: the replan from the held state loosened the grip and dropped the box,
+and the runs that followed mostly failed (carry-box, assisted, 4 of 9 floor seeds succeeded).
+A box dropped from the hands still trips 25 cm at once (it falls about 50 cm).
+"""
+PHYSICAL_PHASE_CHECK_DEVIATION = 0.15
+"""The phase-boundary check of the physical loops (`CfGenSystem`), m: the kinematic loop's 5 cm, at which
+the held box's lag in physics replanned the carry right after the lift, is below what physics gives."""
+
+
 def build_assisted_loop(
     scene: SceneSpec,
     task: Task,
@@ -140,13 +162,16 @@ def build_assisted_loop(
     config: CfGenConfig | None = None,
     gains: AssistGains | None = None,
     meshcat: Meshcat | None = None,
+    monitor: MonitorConfig | None = None,
 ) -> ClosedLoop:
     """The plant driven by the assisted executor: joint PD on the plan plus a bounded pelvis wrench.
 
-    ``config`` defaults to CF-Gen's defaults with `ASSISTED_LIMITS`.
+    ``config`` defaults to CF-Gen's defaults with `ASSISTED_LIMITS`, ``monitor`` to `PHYSICAL_MONITOR`.
     """
     config = config if config is not None else CfGenConfig(limits=ASSISTED_LIMITS)
-    return _build_physical_loop(scene, task, "assisted", gains=gains, log_path=log_path, config=config, meshcat=meshcat)
+    return _build_physical_loop(
+        scene, task, "assisted", gains=gains, log_path=log_path, config=config, meshcat=meshcat, monitor=monitor
+    )
 
 
 def _build_physical_loop(  # type: ignore[no-untyped-def]
@@ -159,6 +184,7 @@ def _build_physical_loop(  # type: ignore[no-untyped-def]
     meshcat: Meshcat | None,
     checkpoint: Path | None = None,
     gains: AssistGains | None = None,
+    monitor: MonitorConfig | None = None,
 ) -> ClosedLoop:
     """The plant, its state readers, the planning half and an executor of ``kind`` (``policy`` or ``assisted``)."""
     drake = build_drake_scene(scene, visual=meshcat is not None)
@@ -171,7 +197,16 @@ def _build_physical_loop(  # type: ignore[no-untyped-def]
     builder.Connect(plant.get_body_poses_output_port(), robot.body_poses_input)
     builder.Connect(plant.get_body_poses_output_port(), objects.body_poses_input)
     builder.Connect(plant.get_body_spatial_velocities_output_port(), objects.body_velocities_input)
-    planner, cf, sampler, mon = _add_planning(builder, scene, task, config, None, robot.robot_output, objects.objects_output)
+    planner, cf, sampler, mon = _add_planning(
+        builder,
+        scene,
+        task,
+        config,
+        monitor if monitor is not None else PHYSICAL_MONITOR,
+        PHYSICAL_PHASE_CHECK_DEVIATION,
+        robot.robot_output,
+        objects.objects_output,
+    )
     ex: PolicyExecutor | AssistedExecutor
     if kind == "policy":
         assert checkpoint is not None

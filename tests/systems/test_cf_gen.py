@@ -152,3 +152,34 @@ def test_a_replan_that_cannot_be_planned_keeps_the_plan_and_retries_later(scenar
     assert cf.plan_output.Eval(ctx) is first  # the robot keeps tracking the plan it had
     sim.AdvanceTo(0.02 * (1 + REPLAN_RETRY_TICKS) + 0.005)  # the retry tick: tried again, failed again
     assert cf.status(ctx).failed_plans == 2
+
+
+@pytest.mark.parametrize(("threshold", "replans"), [(0.05, 1), (0.15, 0)])
+def test_the_phase_boundary_check_replans_above_its_threshold(scenario, threshold, replans):
+    # The box moves 8 cm while the robot walks to it: the check at the end of the approach replans at
+    # 5 cm (the kinematic loop's default) and lets it be at 15 cm (the physical loops').
+    scene, goal, planner = scenario
+    cf = CfGenSystem(planner=planner, phase_check_deviation=threshold)
+    ctx = cf.CreateDefaultContext()
+    robot = robot_state_from_scene(scene)
+    objects = object_states_from_scene(scene)
+    cf.robot_input.FixValue(ctx, RobotSnapshot(robot, body_poses_from_state(robot)))
+    cf.objects_input.FixValue(ctx, objects)
+    cf.replan_request_input.FixValue(ctx, np.array([0.0]))
+    sim = Simulator(cf, ctx)
+    sim.Initialize()
+    ref = cf.plan_output.Eval(ctx).reference
+    boundary = next(k for k in range(ref.num_frames) if ref.phase_name(k) != "approach")
+    sim.AdvanceTo((boundary - 5) * 0.02)
+    poses = objects.poses.copy()
+    poses[objects.names.index(goal.object), 0] += 0.08
+    cf.objects_input.FixValue(ctx, ObjectStates(objects.names, poses, objects.velocities))
+    sim.AdvanceTo((boundary + 5) * 0.02)
+    status = cf.status(ctx)
+    assert status.replans == replans
+    assert any("off-plan after approach" in text for _, text in status.events) == bool(replans)
+
+
+def test_a_non_positive_phase_check_threshold_is_refused(scenario):
+    with pytest.raises(ValueError, match="phase_check_deviation"):
+        CfGenSystem(planner=scenario[2], phase_check_deviation=0.0)

@@ -148,3 +148,22 @@ def test_carry_box_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path
     assert summary["final_object_error_m"] < 0.1 and summary["robot_upright"] and summary["objects_at_rest"]
     # The assist is there, bounded, and reported: a mean force well under the robot's weight (about 340 N).
     assert 0.0 < summary["mean_assist_force_N"] < 150.0
+
+
+def test_the_physical_loops_tolerate_more_deviation_than_the_kinematic_one():
+    from oc_drake.monitor import MonitorConfig
+    from oc_drake.systems.cf_gen import PHASE_CHECK_DEVIATION
+    from oc_drake.systems.closed_loop import (
+        PHYSICAL_MONITOR,
+        PHYSICAL_PHASE_CHECK_DEVIATION,
+        build_assisted_loop,
+        build_kinematic_loop,
+    )
+
+    scene, task = _task("carry-box", 0)
+    kinematic, assisted = build_kinematic_loop(scene, task), build_assisted_loop(scene, task)
+    assert kinematic.monitor.config == MonitorConfig() and kinematic.cf_gen.phase_check_deviation == PHASE_CHECK_DEVIATION
+    assert assisted.monitor.config == PHYSICAL_MONITOR and assisted.cf_gen.phase_check_deviation == PHYSICAL_PHASE_CHECK_DEVIATION
+    assert PHYSICAL_MONITOR.threshold > MonitorConfig().threshold and PHYSICAL_PHASE_CHECK_DEVIATION > PHASE_CHECK_DEVIATION
+    strict = MonitorConfig(threshold=0.1)
+    assert build_assisted_loop(scene, task, monitor=strict).monitor.config == strict
