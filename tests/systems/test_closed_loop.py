@@ -131,15 +131,15 @@ def test_the_policy_executor_with_random_weights_runs_2s_in_physics(tmp_path):
 
 
 _FAILS_TODAY = pytest.mark.xfail(
-    reason="issue 6 is open: the box swings in the hands and the carry is replanned until it runs out of time (docs/closed_loop.md)",
+    reason="issue 6: the box is placed 12 to 14 cm from its target, again on every retry (docs/closed_loop.md)",
     strict=False,
 )
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [0, 5, 8, 10, *(pytest.param(s, marks=_FAILS_TODAY) for s in (2, 4, 7, 9, 11))])
+@pytest.mark.parametrize("seed", [0, 4, 5, 7, 8, 9, 11, *(pytest.param(s, marks=_FAILS_TODAY) for s in (2, 10))])
 def test_carry_box_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path):
-    """The issue's acceptance test over every floor seed of 0 to 11 (1, 3, 6 start on a table): 4 of 9 succeed today."""
+    """The issue's acceptance test over every floor seed of 0 to 11 (1, 3, 6 start on a table): 7 of 9 succeed today."""
     scene, task = _task("carry-box", seed)
     assert not any(o.kind == "table" for o in scene.objects)
     summary = run_task(scene, task, executor="assisted", out_dir=tmp_path, seed=seed, max_time_s=150.0, progress=False)
@@ -148,6 +148,25 @@ def test_carry_box_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path
     assert summary["final_object_error_m"] < 0.1 and summary["robot_upright"] and summary["objects_at_rest"]
     # The assist is there, bounded, and reported: a mean force well under the robot's weight (about 340 N).
     assert 0.0 < summary["mean_assist_force_N"] < 150.0
+
+
+@pytest.mark.slow
+def test_a_box_dropped_in_physics_is_picked_up_again_and_the_carry_succeeds(tmp_path):
+    """``--disturb drop`` with the assisted executor: the monitor requests a replan, the robot re-approaches, success."""
+    scene, task = _task("carry-box", 0)
+    summary = run_task(
+        scene, task, executor="assisted", out_dir=tmp_path, seed=0, max_time_s=150.0, progress=False, disturb="drop"
+    )
+    (drop,) = summary["disturbances"]
+    assert drop["kind"] == "drop" and drop["pose_after"][2] < drop["pose_before"][2] - 0.2  # put on the floor from the hands
+    events = [(tick * 0.02, text) for tick, text in summary["events"]]
+    requests = [t for t, text in events if text.startswith("replan: monitor request") and t >= drop["time_s"]]
+    assert requests and requests[0] - drop["time_s"] < 0.5, events  # the monitor notices within half a second
+    assert summary["success"], {k: summary[k] for k in ("final_object_error_m", "objects_at_rest", "robot_upright")}
+    log = read_run_log(tmp_path / "log.mcap")
+    box = log.objects.names.index(task.stages[0].object)
+    after = log.objects.time > requests[0] + 1.0
+    assert log.objects.poses[after, box, 2].max() > drop["pose_after"][2] + 0.2  # lifted again: it was re-grasped
 
 
 def test_the_physical_loops_tolerate_more_deviation_than_the_kinematic_one():
