@@ -66,7 +66,11 @@ class AssistGains:
         kp_yaw: pelvis yaw torque per rad of yaw error, N m/rad.
         kd_yaw: per rad/s of yaw-rate error, N m s/rad.
         max_torque: bound on the norm of the whole assist torque (couple plus yaw), N m.
-        grip_safety: squeeze force over the least force friction needs to hold the object.
+        grip_safety: squeeze force over the least force friction needs to hold the object. At 3 the
+            squeeze of a 2 kg box (37 N a hand) alone asked 3.9 of the wrist yaw's 5 N m (and 2.6 of
+            the wrist pitch's 5): the wrists saturated, the box turned 39 degrees in the hands a second
+            after the lift, and 7 of 9 floor seeds of carry-box succeeded. At 2 (25 N, 2.6 N m at the
+            wrist yaw) it turned 24 degrees and all 9 succeeded (measured; 4 tilted it 51 degrees).
         min_squeeze: the least squeeze per hand, N (a light object still needs a firm grip).
         kp_hold: torque the hands put on a held object per rad of its tilt about the palms' axis
             from its planned orientation, N m/rad (the robot's own joints, through the grip).
@@ -91,7 +95,7 @@ class AssistGains:
     kp_yaw: float = 100.0
     kd_yaw: float = 2.0
     max_torque: float = 80.0
-    grip_safety: float = 3.0
+    grip_safety: float = 2.0
     min_squeeze: float = 10.0
     kp_hold: float = 5.0
     kd_hold: float = 1.0

@@ -130,16 +130,10 @@ def test_the_policy_executor_with_random_weights_runs_2s_in_physics(tmp_path):
         run_task(scene, task, executor="policy", checkpoint=tmp_path / "absent.pt2", out_dir=tmp_path / "r2", progress=False)
 
 
-_FAILS_TODAY = pytest.mark.xfail(
-    reason="issue 6: the box is placed 12 to 14 cm from its target, again on every retry (docs/closed_loop.md)",
-    strict=False,
-)
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [0, 4, 5, 7, 8, 9, 11, *(pytest.param(s, marks=_FAILS_TODAY) for s in (2, 10))])
+@pytest.mark.parametrize("seed", [0, 2, 4, 5, 7, 8, 9, 10, 11])
 def test_carry_box_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path):
-    """The issue's acceptance test over every floor seed of 0 to 11 (1, 3, 6 start on a table): 7 of 9 succeed today."""
+    """The issue's acceptance test over every floor seed of 0 to 11 (1, 3, 6 start on a table)."""
     scene, task = _task("carry-box", seed)
     assert not any(o.kind == "table" for o in scene.objects)
     summary = run_task(scene, task, executor="assisted", out_dir=tmp_path, seed=seed, max_time_s=150.0, progress=False)
