@@ -92,7 +92,7 @@ CARRY_PALM_HEIGHT = 0.85
 LIFT_CLEARANCE = 0.10
 """Minimum rise of a lifted object above where it was, m."""
 HANDS_AT_OBJECT = 0.1
-"""The palms' midpoint within this much (m) of an object's largest half extent from its centre: the hands are at it."""
+"""The hands' midpoint within this much (m) beyond an object's largest half extent from its centre: the hands are at it."""
 RELEASE_FALLBACKS: tuple[tuple[float, bool], ...] = (
     (PRE_GRASP_CLEARANCE, True),
     (PRE_GRASP_CLEARANCE / 2, True),
@@ -266,15 +266,10 @@ class CfGen:
         spec = self.scene.object(object_name)
         pose = start.object_poses[0]
         obj = ObjectGeometry.from_pose(spec.kind, pose, np.array(spec.half_extents))
-        left, right = self._palms(start)
-        if float(np.linalg.norm((left + right) / 2 - obj.position)) > float(np.max(obj.half_extents)) + HANDS_AT_OBJECT:
-            return []
-        lateral = left - right
-        lateral[2] = 0.0
-        n = lateral / max(float(np.linalg.norm(lateral)), 1e-9)
         yaw = _yaw_of_quat(start.pelvis_quaternion)
-        approach = np.array([np.cos(yaw), np.sin(yaw)])
-        at = HandAnchor(approach, start.pelvis_position[:2], left, right, -n, n, -1, None)
+        at = self._anchor_at_palms(start, yaw)
+        if not self._at_object((at.left_palm + at.right_palm) / 2, obj):
+            return []
         try:
             return [Phase("recover", self._release_keyframe(start, yaw, at, skill="stand", object_pose=pose), HANDS_OFF)]
         except PlanningError:
@@ -731,26 +726,33 @@ class CfGen:
         current = float((np.asarray(centre[:2]) - stance_xy) @ approach)
         return stance_xy if current >= required else np.asarray(centre[:2]) - approach * required
 
-    def _holding(self, robot: RobotState, obj: ObjectGeometry) -> bool:
-        """Whether the object sits between the hands, off the floor (what a replan carries on from)."""
-        p, _ = self._hands_fk(robot.base_position, robot.base_quaternion, robot.joint_positions)
-        mid = p.mean(axis=0)
-        between = float(np.linalg.norm(mid - obj.position)) < float(np.max(obj.half_extents)) + 0.1
-        lifted = obj.bottom > 0.05
-        return between and lifted
+    @staticmethod
+    def _at_object(point: FloatArray, obj: ObjectGeometry) -> bool:
+        """Whether ``point`` (the hands' midpoint) lies within `HANDS_AT_OBJECT` of the object's largest half extent."""
+        return float(np.linalg.norm(point - obj.position)) < float(np.max(obj.half_extents)) + HANDS_AT_OBJECT
 
-    def _carry_from_held(self, start: Keyframe, obj: ObjectGeometry, goal: Goal) -> list[Phase]:
-        left, right = self._palms(start)
-        yaw = _yaw_of_quat(start.pelvis_quaternion)
-        approach = np.array([np.cos(yaw), np.sin(yaw)])
+    def _anchor_at_palms(self, kf: Keyframe, yaw: float, tangents: FloatArray | None = None) -> HandAnchor:
+        """The hands' anchor where the palms of ``kf`` are, their normals level and across, each toward the other."""
+        left, right = self._palms(kf)
         lateral = left - right
         lateral[2] = 0.0
         n = lateral / max(float(np.linalg.norm(lateral)), 1e-9)
+        return HandAnchor(np.array([np.cos(yaw), np.sin(yaw)]), kf.pelvis_position[:2], left, right, -n, n, -1, tangents)
+
+    def _holding(self, robot: RobotState, obj: ObjectGeometry) -> bool:
+        """Whether the object sits between the hands, off the floor (what a replan carries on from)."""
+        p, _ = self._hands_fk(robot.base_position, robot.base_quaternion, robot.joint_positions)
+        lifted = obj.bottom > 0.05
+        return self._at_object(p.mean(axis=0), obj) and lifted
+
+    def _carry_from_held(self, start: Keyframe, obj: ObjectGeometry, goal: Goal) -> list[Phase]:
+        yaw = _yaw_of_quat(start.pelvis_quaternion)
+        at = self._anchor_at_palms(start, yaw, None if obj.kind == "ball" else self._tangents(start))
+        n = at.right_normal
         # The palms stand on the faces now (the object stops them); aim them SQUEEZE_DEPTH further in,
         # as the grasp did, or the replanned carry holds the object by feedforward alone.
-        left, right = left - SQUEEZE_DEPTH * n, right + SQUEEZE_DEPTH * n
-        tangents = None if obj.kind == "ball" else self._tangents(start)
-        held = HandAnchor(approach, start.pelvis_position[:2], left, right, -n, n, -1, tangents)
+        left, right = at.left_palm - SQUEEZE_DEPTH * n, at.right_palm + SQUEEZE_DEPTH * n
+        held = replace(at, left_palm=left, right_palm=right)
         rel = start.object_poses[0, :3] - (left + right) / 2
         try:
             regrip = self._hands_keyframe(
