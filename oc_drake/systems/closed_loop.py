@@ -144,14 +144,13 @@ PHYSICAL_MONITOR = MonitorConfig(threshold=0.25)
 """The failure monitor of the physical loops: 25 cm (m-equivalent, yaw at 0.25 m/rad) where the kinematic loop uses 15.
 
 In physics the robot lags its plan (a held box trailed its prediction by 4 to 12 cm over a
-transport, measured) and carries a box tilted by about 20 degrees in its hands. At 15 cm that
-lag read as a failure: the replan from the held state loosened the grip and dropped the box,
-and the runs that followed mostly failed (carry-box, assisted, 4 of 9 floor seeds succeeded).
-A box dropped from the hands still trips 25 cm at once (it falls about 50 cm).
+transport, measured) and carries a box tilted in its hands. At 15 cm that lag read as a failure,
+and the replan from the held state loosened the grip and dropped the box. A box dropped from the
+hands still trips 25 cm at once (it falls about 50 cm). See docs/closed_loop.md for the runs.
 """
 PHYSICAL_PHASE_CHECK_DEVIATION = 0.15
-"""The phase-boundary check of the physical loops (`CfGenSystem`), m: the kinematic loop's 5 cm, at which
-the held box's lag in physics replanned the carry right after the lift, is below what physics gives."""
+"""The phase-boundary check of the physical loops (`CfGenSystem`), m, where the kinematic loop uses 5 cm:
+at 5 cm the held box's lag in physics replanned healthy carries right after the lift."""
 
 
 def build_assisted_loop(
