@@ -22,6 +22,7 @@ Objects move only through contact: nothing here touches them.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from math import acos, nan, sqrt
 
 import numpy as np
 from numpy.typing import NDArray
@@ -136,8 +137,6 @@ class AssistCommand:
 
 
 def _clip_norm(v: FloatArray, bound: float) -> FloatArray:
-    from math import sqrt
-
     n = sqrt(float(np.dot(v, v)))  # what np.linalg.norm computes for a vector
     return v * (bound / n) if n > bound else v
 
@@ -145,8 +144,6 @@ def _clip_norm(v: FloatArray, bound: float) -> FloatArray:
 def rotation_error(R_desired: FloatArray, R: FloatArray) -> FloatArray:
     """(3,) the rotation vector, world frame, that turns ``R`` into ``R_desired``, rad."""
     # In Python floats: numpy's per-call cost dominates on 3 x 3 matrices (the physics-rate servo calls this).
-    from math import acos, nan, sqrt
-
     (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = np.asarray(R_desired, dtype=np.float64).tolist()
     (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = np.asarray(R, dtype=np.float64).tolist()
     # E = R_desired R^T, E_ij = sum_k a_ik b_jk
@@ -359,8 +356,6 @@ def pelvis_wrench(
     """
     # In Python floats, element by element as the numpy form computes them: on 3-vectors numpy's
     # per-call cost dominates (this runs at the physics rate).
-    from math import sqrt
-
     g = gains
     e = float(elapsed_s)
     px, py, pz, qw, qx, qy, qz, vx, vy, vz, wx, wy, wz = np.asarray(target, dtype=np.float64).tolist()

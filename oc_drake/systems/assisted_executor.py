@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from math import sqrt
 from typing import Any
 
 import numpy as np
@@ -146,8 +147,6 @@ class AssistedExecutor(LeafSystem):
 
     @timed_callback
     def _UpdateServo(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
-        from math import sqrt
-
         f0, f1, f2, t0, t1, t2, impulse_f, impulse_t = context.get_discrete_state(self._assist).value()[:8].tolist()
         # The wrench just ending was held for one physics step: add its norm x 5 ms to the impulses.
         impulse_f += sqrt(f0 * f0 + f1 * f1 + f2 * f2) * PHYSICS_TIME_STEP_S
