@@ -7,6 +7,8 @@ first two columns of the rotation matrix, stacked column after column
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -166,3 +168,128 @@ def quat_conjugate(q: ArrayLike) -> FloatArray:
     """(..., 4) the conjugate (the inverse of a unit quaternion), (w, x, y, z)."""
     q = np.asarray(q, dtype=np.float64)
     return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def quat_to_rotation_entries(w: float, x: float, y: float, z: float) -> tuple[float, ...]:
+    """The nine entries of one unit quaternion's rotation matrix, row after row, in Python floats.
+
+    The same matrix as `quat_to_rotation`, for callers at the physics rate where numpy's
+    per-call cost dominates on one 3 x 3 (a test checks it against `quat_to_rotation`).
+    """
+    ww, xx, yy, zz = w * w, x * x, y * y, z * z
+    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+    return (
+        ww + xx - yy - zz, 2.0 * (xy - wz), 2.0 * (xz + wy),
+        2.0 * (xy + wz), ww - xx + yy - zz, 2.0 * (yz - wx),
+        2.0 * (xz - wy), 2.0 * (yz + wx), ww - xx - yy + zz,
+    )  # fmt: skip
+
+
+def rotation_vector(
+    r00: float, r01: float, r02: float, r10: float, r11: float, r12: float, r20: float, r21: float, r22: float
+) -> tuple[float, float, float]:
+    """The rotation vector (unit axis times angle in [0, pi], rad) of one rotation given by its entries.
+
+    The one rotation logarithm of the code base, in Python floats (the leg IK and the assist
+    servo call it in their inner loops). The angle is ``atan2(sin, cos)``, accurate near 0 and
+    near pi; near a half turn the axis comes from the dominant column of ``(R + I) / 2 = n n^T``.
+    """
+    wx, wy, wz = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)
+    sin = math.sqrt(wx * wx + wy * wy + wz * wz)
+    cos = 0.5 * (r00 + r11 + r22 - 1.0)
+    angle = math.atan2(sin, cos)
+    if sin > 1e-9:
+        k = angle / sin
+        return (wx * k, wy * k, wz * k)
+    if cos > 0.0:  # near the identity: first order
+        return (wx, wy, wz)
+    B = ((r00 + 1) / 2, r01 / 2, r02 / 2), (r10 / 2, (r11 + 1) / 2, r12 / 2), (r20 / 2, r21 / 2, (r22 + 1) / 2)
+    i = max(range(3), key=lambda m: B[m][m])
+    norm = math.sqrt(max(B[i][i], 1e-300))
+    return (B[0][i] / norm * angle, B[1][i] / norm * angle, B[2][i] / norm * angle)
+
+
+def rotation_log(R: ArrayLike) -> FloatArray:
+    """(..., 3, 3) rotations to (..., 3) rotation vectors (unit axis times angle in [0, pi], rad).
+
+    See `rotation_vector`, which it applies to each matrix.
+    """
+    R = np.asarray(R, dtype=np.float64)
+    if R.shape[-2:] != (3, 3):
+        raise ValueError(f"R: expected (..., 3, 3) rotations, got shape {R.shape}")
+    flat = R.reshape(-1, 9).tolist()
+    return np.array([rotation_vector(*m) for m in flat], dtype=np.float64).reshape(R.shape[:-2] + (3,))
+
+
+def rotation_error(R_desired: ArrayLike, R: ArrayLike) -> FloatArray:
+    """(3,) the world-frame rotation vector that turns ``R`` into ``R_desired``: ``log(R_desired R^T)``, rad."""
+    a = np.asarray(R_desired, dtype=np.float64).ravel().tolist()
+    b = np.asarray(R, dtype=np.float64).ravel().tolist()
+    return np.array(rotation_vector_between(a, b))
+
+
+def rotation_vector_between(a: list[float], b: list[float]) -> tuple[float, float, float]:
+    """`rotation_error` on row-major Python lists of nine entries: ``log(A B^T)``."""
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 = a
+    b00, b01, b02, b10, b11, b12, b20, b21, b22 = b
+    # (A B^T)_ij = sum_k a_ik b_jk
+    return rotation_vector(
+        a00 * b00 + a01 * b01 + a02 * b02, a00 * b10 + a01 * b11 + a02 * b12, a00 * b20 + a01 * b21 + a02 * b22,
+        a10 * b00 + a11 * b01 + a12 * b02, a10 * b10 + a11 * b11 + a12 * b12, a10 * b20 + a11 * b21 + a12 * b22,
+        a20 * b00 + a21 * b01 + a22 * b02, a20 * b10 + a21 * b11 + a22 * b12, a20 * b20 + a21 * b21 + a22 * b22,
+    )  # fmt: skip
+
+
+def rotation_angle(q0: ArrayLike, q1: ArrayLike) -> FloatArray:
+    """(...,) the angle (rad, in [0, pi]) of the rotation between (..., 4) unit quaternions ``q0`` and ``q1``.
+
+    ``2 atan2(|v|, |w|)`` of ``conj(q0) q1``: accurate near 0 (unlike ``acos``), and the same for ``q`` and ``-q``.
+    """
+    d = quat_multiply(quat_conjugate(q0), q1)
+    v = d[..., 1:]
+    # |v| as one product per quaternion: the same bits for one quaternion as for a batch.
+    sin = np.sqrt((v[..., None, :] @ v[..., :, None])[..., 0, 0])
+    cos = np.abs(d[..., 0])
+    # math.atan2, element by element: its bits differ from np.arctan2's in the last place, and the
+    # reference timing (ruckig) and the monitor must agree on one value for one pair.
+    angles = [2.0 * math.atan2(s_, c_) for s_, c_ in zip(np.ravel(sin).tolist(), np.ravel(cos).tolist(), strict=True)]
+    return np.asarray(angles, dtype=np.float64).reshape(np.shape(cos))
+
+
+def wrap_angle(angle: ArrayLike) -> FloatArray:
+    """(...,) angles wrapped into [-pi, pi), rad (the one wrap convention of the code base)."""
+    return np.asarray(np.mod(np.asarray(angle, dtype=np.float64) + np.pi, 2.0 * np.pi) - np.pi, dtype=np.float64)
+
+
+def yaw_of_quat(q: ArrayLike) -> FloatArray:
+    """(..., 4) quaternions (w, x, y, z) to their yaw (`yaw_of_rotation` of their rotation), rad.
+
+    Need not be normalised: the yaw of ``s * q`` is the yaw of ``q``.
+    """
+    return yaw_of_rotation(quat_to_rotation(q))
+
+
+def slerp(q0: ArrayLike, q1: ArrayLike, alpha: ArrayLike) -> FloatArray:
+    """Spherical linear interpolation of unit quaternions (w, x, y, z), shortest path.
+
+    Args:
+        q0: (4,) start.
+        q1: (4,) end.
+        alpha: (T,) path parameter in [0, 1].
+
+    Returns:
+        (T, 4) unit quaternions; the angle to ``q0`` grows linearly with ``alpha``.
+    """
+    q0 = np.asarray(q0, dtype=np.float64)
+    q1 = np.asarray(q1, dtype=np.float64)
+    alpha = np.asarray(alpha, dtype=np.float64)
+    dot = float(q0 @ q1)
+    if dot < 0.0:  # q and -q are the same rotation: take the short way round
+        q1, dot = -q1, -dot
+    if dot > 1.0 - 1e-12:
+        out = q0[None] + alpha[:, None] * (q1 - q0)[None]
+    else:
+        theta = math.acos(min(dot, 1.0))
+        s = math.sin(theta)
+        out = (np.sin((1 - alpha) * theta) / s)[:, None] * q0 + (np.sin(alpha * theta) / s)[:, None] * q1
+    return np.asarray(out / np.linalg.norm(out, axis=1, keepdims=True), dtype=np.float64)
