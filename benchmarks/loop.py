@@ -12,7 +12,7 @@ Figures:
   the standing one's).
 - ``systems_ms``: each system's callback time in the loop (calls, mean, p95).
 
-Goals (issue 6): ``rtf`` at least 1.0 on one core, ``overhead`` at most 0.3. Each figure is the
+Goals: ``rtf`` at least 1.0 on one core, ``overhead`` at most 0.3. Each figure is the
 median over ``repeat`` rounds.
 """
 

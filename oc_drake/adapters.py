@@ -46,9 +46,8 @@ class DrakeRobotAdapter:
 
         The base quaternion comes out normalised. A discrete `MultibodyPlant` lets the length of
         a floating body's quaternion drift (Drake issue 14800: it normalises before every use, but
-        never in the state): in the assisted carry it grew to 1.037 by 80 s and 1.074 by 150 s
-        (measured), and our numpy kinematics, which take a unit quaternion, then put the feet 5 cm
-        under the floor.
+        never in the state), and the numpy kinematics take a unit quaternion (docs/closed_loop.md
+        has the drift measured in a long run).
         """
         qb, vb = self._q_base, self._v_base
         quat = q[qb : qb + 4]

@@ -1,8 +1,8 @@
-"""`oc-drake demo`: the G1 standing in its scene, simulated in Drake, recorded for Meshcat.
+"""`oc-drake demo --standing`: the G1 standing in its scene, simulated in Drake, recorded for Meshcat.
 
-Until the closed-loop diagram lands, the demo is the foundation's proof: one `SceneSpec`
-builds the plant, the standing controller holds the knees-bent pose for a few seconds,
-and the run folder receives a self-contained Meshcat replay and a summary.
+One `SceneSpec` builds the plant, the standing controller holds the knees-bent pose for a few
+seconds, and the run folder receives a self-contained Meshcat replay and a summary. (`oc-drake
+demo` without ``--standing`` runs the closed loop instead: `oc_drake.run`.)
 """
 
 from __future__ import annotations
