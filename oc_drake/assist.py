@@ -16,22 +16,39 @@ Until CF-Track is trained, the ``assisted`` executor makes the physical closed l
    reports them, so nobody mistakes the assisted loop for a controller that could run on
    hardware.
 
+Two rates, both here and simulator-free: at 50 Hz `AssistedController` makes an
+`AssistCommand`, whose servo part is a `ServoCommand`; at the physics rate `servo_step`
+turns the last `ServoCommand` and the measured state into the PD desired state and an
+`AssistOutput` (the wrench and the impulses so far). The Drake executor
+(`oc_drake.systems.assisted_executor`) and a MuJoCo env run the same step; ``scale``
+there multiplies the wrench (an assist curriculum). Both structures have a flat form for
+a simulator's state vector, and only their ``to_vector`` / ``from_vector`` know its layout.
+
 Objects move only through contact: nothing here touches them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from math import acos, nan, sqrt
+from math import sqrt
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from oc_drake.models import g1
 from oc_drake.reference import Reference
-from oc_drake.spatial import quat_to_rotation, yaw_of_rotation, yaw_rotation
-from oc_drake.state import ObjectStates
+from oc_drake.spatial import (
+    quat_to_rotation,
+    quat_to_rotation_entries,
+    rotation_error,
+    rotation_vector_between,
+    yaw_of_rotation,
+    yaw_rotation,
+)
+from oc_drake.state import ObjectStates, RobotState
 from oc_drake.statics import center_of_mass_of, mass_model, static_torques
+from oc_drake.timing import PHYSICS_TIME_STEP_S
 
 FloatArray = NDArray[np.float64]
 G = 9.81
@@ -139,34 +156,6 @@ class AssistCommand:
 def _clip_norm(v: FloatArray, bound: float) -> FloatArray:
     n = sqrt(float(np.dot(v, v)))  # what np.linalg.norm computes for a vector
     return v * (bound / n) if n > bound else v
-
-
-def rotation_error(R_desired: FloatArray, R: FloatArray) -> FloatArray:
-    """(3,) the rotation vector, world frame, that turns ``R`` into ``R_desired``, rad."""
-    # In Python floats: numpy's per-call cost dominates on 3 x 3 matrices (the physics-rate servo calls this).
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = np.asarray(R_desired, dtype=np.float64).tolist()
-    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = np.asarray(R, dtype=np.float64).tolist()
-    # E = R_desired R^T, E_ij = sum_k a_ik b_jk
-    e00 = a00 * b00 + a01 * b01 + a02 * b02
-    e01 = a00 * b10 + a01 * b11 + a02 * b12
-    e02 = a00 * b20 + a01 * b21 + a02 * b22
-    e10 = a10 * b00 + a11 * b01 + a12 * b02
-    e11 = a10 * b10 + a11 * b11 + a12 * b12
-    e12 = a10 * b20 + a11 * b21 + a12 * b22
-    e20 = a20 * b00 + a21 * b01 + a22 * b02
-    e21 = a20 * b10 + a21 * b11 + a22 * b12
-    e22 = a20 * b20 + a21 * b21 + a22 * b22
-    cos = (e00 + e11 + e22 - 1.0) / 2.0
-    angle = acos(1.0 if cos > 1.0 else -1.0 if cos < -1.0 else cos) if cos == cos else nan
-    x, y, z = e21 - e12, e02 - e20, e10 - e01
-    s = sqrt(x * x + y * y + z * z)
-    if s < 1e-9:
-        if angle < 1.0:
-            return np.zeros(3)
-        M = (np.array([[e00, e01, e02], [e10, e11, e12], [e20, e21, e22]]) + np.eye(3)) / 2.0  # a half turn: E = 2 a a^T - I
-        i = int(np.argmax(np.diag(M)))
-        return M[:, i] / np.sqrt(M[i, i]) * angle
-    return np.array([x / s * angle, y / s * angle, z / s * angle])
 
 
 def combined_friction(a: float, b: float) -> float:
@@ -291,27 +280,92 @@ class AssistedController:
         return out
 
 
-def joint_servo_targets(
-    command: AssistCommand | FloatArray, elapsed_s: float, joint_positions: FloatArray, gains: AssistGains
-) -> FloatArray:
-    """(29,) PD position targets now: the plan moved on by ``elapsed_s``, the feedforward, the extra stiffness.
+def _layout(fields: tuple[tuple[str, int], ...]) -> dict[str, slice]:
+    """Each named field's slice in a flat vector that stores ``fields`` one after the other."""
+    out, start = {}, 0
+    for name, size in fields:
+        out[name] = slice(start, start + size)
+        start += size
+    return out
 
-    Args:
-        command: an `AssistCommand`, or its packed form (`pack_joint_command`).
-        elapsed_s: time since the command was made, s.
-        joint_positions: (29,) measured, rad.
-        gains: gains (``stiffness_scale``).
+
+def _flat(vector: FloatArray, size: int, owner: str) -> FloatArray:
+    """A float64 copy of ``vector``, checked to hold ``size`` entries (``owner`` names the layout in the error)."""
+    v = np.array(vector, dtype=np.float64).reshape(-1)
+    if v.shape != (size,):
+        raise ValueError(f"{owner}.from_vector: expected {size} floats, got shape {np.shape(vector)}")
+    return v
+
+
+@dataclass(frozen=True)
+class ServoCommand:
+    """What the physics-rate servo needs of one 50 Hz command, and the time it was made.
+
+    The executor stores it as one flat vector (`to_vector`, `from_vector`: the only code that
+    knows the layout, `FIELDS`).
+
+    Attributes:
+        joint_targets: (29,) the command's PD position targets (plan + feedforward / kp), rad.
+        plan_positions: (29,) the plan's joint positions at the command's frame, rad.
+        plan_velocities: (29,) the plan's joint velocities there, rad/s (the PD velocity targets).
+        feedforward: (29,) the static torques the targets carry, N m.
+        pelvis: (13,) the planned pelvis position (3, m), quaternion (4, w x y z), linear and
+            angular velocity (3 + 3, world, m/s and rad/s): `AssistCommand.pelvis`.
+        time_s: the simulation time the command was made at, s.
     """
-    packed = pack_joint_command(command) if isinstance(command, AssistCommand) else command
-    n = g1.NUM_JOINTS
-    q_plan = packed[n : 2 * n] + packed[2 * n : 3 * n] * elapsed_s
-    return q_plan + packed[3 * n : 4 * n] / g1.KP + gains.stiffness(q_plan - joint_positions)
 
+    joint_targets: FloatArray
+    plan_positions: FloatArray
+    plan_velocities: FloatArray
+    feedforward: FloatArray
+    pelvis: FloatArray
+    time_s: float
 
-def pack_joint_command(command: AssistCommand) -> FloatArray:
-    """(116,) what the physics-rate servo needs of a command: targets, plan positions, plan velocities, feedforward."""
-    q_plan = command.joint_targets - command.feedforward / g1.KP
-    return np.concatenate([command.joint_targets, q_plan, command.joint_velocities, command.feedforward])
+    FIELDS: ClassVar[tuple[tuple[str, int], ...]] = (
+        ("joint_targets", g1.NUM_JOINTS),
+        ("plan_positions", g1.NUM_JOINTS),
+        ("plan_velocities", g1.NUM_JOINTS),
+        ("feedforward", g1.NUM_JOINTS),
+        ("pelvis", 13),
+        ("time_s", 1),
+    )
+    """Each field's name and number of floats, in the order of the flat vector."""
+    SLICES: ClassVar[dict[str, slice]] = _layout(FIELDS)
+    """Each field's slice in the flat vector."""
+    SIZE: ClassVar[int] = sum(size for _, size in FIELDS)
+    """Length of the flat vector (130)."""
+
+    @staticmethod
+    def from_command(command: AssistCommand, time_s: float) -> ServoCommand:
+        """The servo's part of ``command``, made at ``time_s`` (the plan positions are ``targets - feedforward / kp``)."""
+        return ServoCommand(
+            joint_targets=np.asarray(command.joint_targets, dtype=np.float64),
+            plan_positions=command.joint_targets - command.feedforward / g1.KP,
+            plan_velocities=np.asarray(command.joint_velocities, dtype=np.float64),
+            feedforward=np.asarray(command.feedforward, dtype=np.float64),
+            pelvis=np.asarray(command.pelvis, dtype=np.float64),
+            time_s=float(time_s),
+        )
+
+    def to_vector(self) -> FloatArray:
+        """(130,) the flat form, fields in `FIELDS` order."""
+        return np.concatenate(
+            [self.joint_targets, self.plan_positions, self.plan_velocities, self.feedforward, self.pelvis, [self.time_s]]
+        )
+
+    @classmethod
+    def from_vector(cls, vector: FloatArray) -> ServoCommand:
+        """The command in a flat (130,) vector (`to_vector`'s inverse); `ValueError` on another size."""
+        v = _flat(vector, cls.SIZE, cls.__name__)
+        s = cls.SLICES
+        return cls(
+            joint_targets=v[s["joint_targets"]],
+            plan_positions=v[s["plan_positions"]],
+            plan_velocities=v[s["plan_velocities"]],
+            feedforward=v[s["feedforward"]],
+            pelvis=v[s["pelvis"]],
+            time_s=float(v[s["time_s"]][0]),
+        )
 
 
 @dataclass(frozen=True)
@@ -331,6 +385,95 @@ class AssistWrench:
     yaw_torque: FloatArray
 
 
+@dataclass(frozen=True)
+class AssistOutput:
+    """The executor's ``assist`` output at one physics step: the wrench it applies and the impulses so far.
+
+    Stored as one flat vector (`to_vector`, `from_vector`: the only code that knows the layout,
+    `FIELDS`).
+
+    Attributes:
+        force: (3,) the assist force on the pelvis, world, N.
+        torque: (3,) the whole assist torque (couple plus yaw torque), world, N m.
+        force_impulse: the sum over the physics steps so far of the force's norm times the step, N s.
+        torque_impulse: the same for the torque's norm, N m s.
+        couple_force: (3,) the couple's force on the torso (its opposite acts on the pelvis), world, N.
+        yaw_torque: (3,) the torque on the pelvis about the pelvis-to-torso axis, world, N m.
+    """
+
+    force: FloatArray
+    torque: FloatArray
+    force_impulse: float
+    torque_impulse: float
+    couple_force: FloatArray
+    yaw_torque: FloatArray
+
+    FIELDS: ClassVar[tuple[tuple[str, int], ...]] = (
+        ("force", 3),
+        ("torque", 3),
+        ("force_impulse", 1),
+        ("torque_impulse", 1),
+        ("couple_force", 3),
+        ("yaw_torque", 3),
+    )
+    """Each field's name and number of floats, in the order of the flat vector."""
+    SLICES: ClassVar[dict[str, slice]] = _layout(FIELDS)
+    """Each field's slice in the flat vector."""
+    SIZE: ClassVar[int] = sum(size for _, size in FIELDS)
+    """Length of the flat vector (14)."""
+
+    @staticmethod
+    def zero(force_impulse: float = 0.0, torque_impulse: float = 0.0) -> AssistOutput:
+        """No wrench, with the given impulses so far."""
+        return AssistOutput(np.zeros(3), np.zeros(3), float(force_impulse), float(torque_impulse), np.zeros(3), np.zeros(3))
+
+    def to_vector(self) -> FloatArray:
+        """(14,) the flat form, fields in `FIELDS` order."""
+        return np.concatenate(
+            (self.force, self.torque, (self.force_impulse, self.torque_impulse), self.couple_force, self.yaw_torque)
+        )
+
+    @classmethod
+    def from_vector(cls, vector: FloatArray) -> AssistOutput:
+        """The output in a flat (14,) vector (`to_vector`'s inverse); `ValueError` on another size."""
+        v = _flat(vector, cls.SIZE, cls.__name__)
+        s = cls.SLICES
+        return cls(
+            force=v[s["force"]],
+            torque=v[s["torque"]],
+            force_impulse=float(v[s["force_impulse"]][0]),
+            torque_impulse=float(v[s["torque_impulse"]][0]),
+            couple_force=v[s["couple_force"]],
+            yaw_torque=v[s["yaw_torque"]],
+        )
+
+    def body_wrenches(self) -> FloatArray:
+        """(2, 6) the spatial forces to apply at the pelvis's and the torso's origins (rows), world frame.
+
+        Each row is (torque (3), force (3)), Drake's `SpatialForce` order. On the pelvis: the yaw
+        torque, and the force less the couple's force; on the torso: the couple's force alone.
+        The couple's two forces, equal and opposite, add the couple's torque ``r x couple``.
+        """
+        out = np.zeros((2, 6))
+        out[0, :3] = self.yaw_torque
+        out[0, 3:] = self.force - self.couple_force
+        out[1, 3:] = self.couple_force
+        return out
+
+
+def joint_servo_targets(command: ServoCommand, elapsed_s: float, joint_positions: FloatArray, gains: AssistGains) -> FloatArray:
+    """(29,) PD position targets now: the plan moved on by ``elapsed_s``, the feedforward, the extra stiffness.
+
+    Args:
+        command: the servo's command (`ServoCommand.from_command` of an `AssistCommand`).
+        elapsed_s: time since the command was made, s.
+        joint_positions: (29,) measured, rad.
+        gains: gains (``stiffness_scale``, ``arm_stiffness_scale``).
+    """
+    q_plan = command.plan_positions + command.plan_velocities * elapsed_s
+    return q_plan + command.feedforward / g1.KP + gains.stiffness(q_plan - joint_positions)
+
+
 def pelvis_wrench(
     target: FloatArray,
     elapsed_s: float,
@@ -343,19 +486,26 @@ def pelvis_wrench(
 ) -> AssistWrench:
     """The clipped spring-damper assist toward the planned pelvis pose (see `AssistGains`).
 
+    With ``e`` the rotation vector from the pelvis's orientation to the target's (world frame,
+    `oc_drake.spatial.rotation_error`) plus the target's angular velocity times ``elapsed_s``, and
+    ``a`` the unit pelvis-to-torso axis: the force is ``kp_force (p* - p) + kd_force (v* - v)``
+    clipped to ``max_force``; the tilt torque is ``kp_tilt e + kd_tilt (w* - w)`` less its part
+    along ``a``; the yaw torque is the part along ``a`` of ``kp_yaw e + kd_yaw (w* - w)``; their
+    sum is clipped to ``max_torque`` (both scaled alike); the couple's force ``c`` on the torso
+    is the one with ``r x c = tilt`` and ``c . r = 0`` (``r`` from the pelvis to the torso).
+
     Args:
         target: (13,) `AssistCommand.pelvis`, set ``elapsed_s`` ago (the target moves on at
             its planned velocity in between).
         elapsed_s: time since the target was set, s.
         position: (3,) the pelvis now, world, m.
-        quaternion: (4,) its orientation (w, x, y, z).
+        quaternion: (4,) its orientation (w, x, y, z), unit.
         linear_velocity: (3,) world, m/s.
         angular_velocity: (3,) world, rad/s.
         torso_position: (3,) the torso link's origin now, world, m (where the couple's force acts).
         gains: gains and bounds.
     """
-    # In Python floats, element by element as the numpy form computes them: on 3-vectors numpy's
-    # per-call cost dominates (this runs at the physics rate).
+    # In Python floats: on 3-vectors numpy's per-call cost dominates (this runs at the physics rate).
     g = gains
     e = float(elapsed_s)
     px, py, pz, qw, qx, qy, qz, vx, vy, vz, wx, wy, wz = np.asarray(target, dtype=np.float64).tolist()
@@ -370,21 +520,10 @@ def pelvis_wrench(
             g.kp_force * (pz + vz * e - x2) + g.kd_force * (vz - v2),
         ]
     )
-
-    def rotation(w: float, x: float, y: float, z: float) -> FloatArray:
-        """`quat_to_rotation` of one quaternion."""
-        ww, xx, yy, zz = w * w, x * x, y * y, z * z
-        xy, xz, yz, wx_, wy_, wz_ = x * y, x * z, y * z, w * x, w * y, w * z
-        return np.array(
-            [
-                [ww + xx - yy - zz, 2.0 * (xy - wz_), 2.0 * (xz + wy_)],
-                [2.0 * (xy + wz_), ww - xx + yy - zz, 2.0 * (yz - wx_)],
-                [2.0 * (xz - wy_), 2.0 * (yz + wx_), ww - xx - yy + zz],
-            ]
-        )
-
-    q = np.asarray(quaternion, dtype=np.float64).tolist()
-    r0, r1, r2 = rotation_error(rotation(qw, qx, qy, qz), rotation(q[0], q[1], q[2], q[3])).tolist()
+    q0, q1, q2, q3 = np.asarray(quaternion, dtype=np.float64).tolist()
+    r0, r1, r2 = rotation_vector_between(
+        list(quat_to_rotation_entries(qw, qx, qy, qz)), list(quat_to_rotation_entries(q0, q1, q2, q3))
+    )
     err = (r0 + wx * e, r1 + wy * e, r2 + wz * e)
     rate = (wx - w0, wy - w1, wz - w2)
     r = (t0 - x0, t1 - x1, t2 - x2)
@@ -407,3 +546,62 @@ def pelvis_wrench(
         [(tilt[1] * r[2] - tilt[2] * r[1]) / d, (tilt[2] * r[0] - tilt[0] * r[2]) / d, (tilt[0] * r[1] - tilt[1] * r[0]) / d]
     )  # r x couple = tilt
     return AssistWrench(_clip_norm(force, g.max_force), np.array(total), couple, np.array(yaw))
+
+
+def servo_step(
+    command: ServoCommand | None,
+    now_s: float,
+    robot_state: RobotState,
+    torso_position: FloatArray,
+    previous: AssistOutput,
+    gains: AssistGains,
+    scale: float = 1.0,
+    time_step_s: float = PHYSICS_TIME_STEP_S,
+) -> tuple[FloatArray | None, AssistOutput]:
+    """One physics-rate step of the assisted executor's servo: the PD desired state and the assist.
+
+    The impulses add the norms of ``previous``'s force and torque times ``time_step_s``: that
+    wrench was held for the physics step now ending. Before the first command (``command`` is
+    ``None``) there is nothing to track: no desired state (the caller keeps the one it holds)
+    and no wrench, the impulses carried over.
+
+    Args:
+        command: the last 50 Hz command, or ``None`` before the first.
+        now_s: the time now, s (the command's targets move on at the plan's velocities since ``command.time_s``).
+        robot_state: the G1's measured state (one robot, no batch axis).
+        torso_position: (3,) the torso link's origin now, world, m.
+        previous: the assist output of the step now ending.
+        gains: gains and bounds.
+        scale: multiplies the whole pelvis wrench (force, couple, yaw torque) after its bounds:
+            the assist curriculum's factor (1: the full assist, 0: none). The impulses count the
+            scaled wrench, the one applied. At 1 the result is the unscaled wrench, bit for bit.
+        time_step_s: the physics step, s.
+
+    Returns:
+        ``(desired_state, assist)``: the (58,) PD desired state (`joint_servo_targets`, then the
+        plan's joint velocities), ``None`` before the first command; the new `AssistOutput`.
+    """
+    if not (np.isfinite(scale) and scale >= 0.0):
+        raise ValueError(f"servo_step: scale must be finite and >= 0, got {scale!r}")
+    f0, f1, f2 = previous.force.tolist()
+    m0, m1, m2 = previous.torque.tolist()
+    force_impulse = previous.force_impulse + sqrt(f0 * f0 + f1 * f1 + f2 * f2) * time_step_s
+    torque_impulse = previous.torque_impulse + sqrt(m0 * m0 + m1 * m1 + m2 * m2) * time_step_s
+    if command is None:
+        return None, AssistOutput.zero(force_impulse, torque_impulse)
+    elapsed = now_s - command.time_s
+    desired = np.empty(2 * g1.NUM_JOINTS)
+    desired[: g1.NUM_JOINTS] = joint_servo_targets(command, elapsed, robot_state.joint_positions, gains)
+    desired[g1.NUM_JOINTS :] = command.plan_velocities
+    w = pelvis_wrench(
+        command.pelvis,
+        elapsed,
+        robot_state.base_position,
+        robot_state.base_quaternion,
+        robot_state.base_linear_velocity,
+        robot_state.base_angular_velocity,
+        torso_position,
+        gains,
+    )
+    s = float(scale)
+    return desired, AssistOutput(w.force * s, w.torque * s, force_impulse, torque_impulse, w.couple_force * s, w.yaw_torque * s)

@@ -1,17 +1,22 @@
-"""The assisted executor's core: statics, the pelvis servo, the grip, the servo targets."""
+"""The assisted executor's core: statics, the pelvis servo, the grip, the servo targets, the stored layouts."""
 
 from __future__ import annotations
+
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 from oc_drake.assist import (
+    ARM_JOINTS,
     AssistedController,
     AssistGains,
+    AssistOutput,
+    ServoCommand,
     combined_friction,
     joint_servo_targets,
     pelvis_wrench,
-    rotation_error,
 )
 from oc_drake.models import g1
 from oc_drake.reference import Keyframe, Phase, build_reference
@@ -34,22 +39,6 @@ def test_static_torques_balance_gravity_with_the_feet_and_reverse_with_the_load(
     assert np.allclose(up[g1.JOINT_INDEX["left_knee_joint"]], free[g1.JOINT_INDEX["left_knee_joint"]])
     com = center_of_mass_of(pose)
     assert -0.2 < com[2] < 0.2 and abs(com[1]) < 0.02  # near the pelvis, centred sideways
-
-
-def test_rotation_error_recovers_axis_angle_including_half_turns() -> None:
-    rng = np.random.default_rng(0)
-    for angle in (1e-4, 0.3, 2.0, np.pi - 1e-7, np.pi):
-        axis = rng.normal(size=3)
-        axis /= np.linalg.norm(axis)
-        other = rng.normal(size=3)
-        R = axis_angle_to_rotation(other / np.linalg.norm(other), 1.0)
-        R_des = axis_angle_to_rotation(axis, angle) @ R
-        err = rotation_error(R_des, R)
-        assert np.linalg.norm(err) == pytest.approx(angle, abs=1e-6)
-        if angle < 3.0:
-            assert np.allclose(err / np.linalg.norm(err), axis, atol=1e-6)
-        else:  # a half turn about a and about -a are the same rotation
-            assert abs(abs(float(err @ axis)) - angle) < 1e-3
 
 
 def test_pelvis_wrench_pulls_toward_the_target_and_respects_its_bounds() -> None:
@@ -119,16 +108,11 @@ def test_servo_targets_are_the_plan_plus_feedforward_when_on_the_plan() -> None:
     controller = AssistedController({}, {})
     cmd = controller(_reference((False, False, True, True), (5.0, 5.0)), 0)
     q_plan = cmd.joint_targets - cmd.feedforward / g1.KP
-    on = joint_servo_targets(cmd, 0.0, q_plan, AssistGains(stiffness_scale=3.0))
+    servo = ServoCommand.from_command(cmd, 0.0)
+    on = joint_servo_targets(servo, 0.0, q_plan, AssistGains(stiffness_scale=3.0, arm_stiffness_scale=3.0))
     assert np.allclose(on, cmd.joint_targets)
-    behind = joint_servo_targets(cmd, 0.0, q_plan - 0.01, AssistGains(stiffness_scale=3.0))
-    assert np.allclose(behind - on, 0.03)
-
-
-def test_rotation_to_quat_round_trip_used_by_the_servo() -> None:
-    R = axis_angle_to_rotation(np.array([0.0, 0.0, 1.0]), 0.4)
-    assert np.allclose(rotation_error(R, np.eye(3)), [0, 0, 0.4])
-    assert rotation_to_quat(R).shape == (4,)
+    behind = joint_servo_targets(servo, 0.0, q_plan - 0.01, AssistGains(stiffness_scale=3.0, arm_stiffness_scale=2.0))
+    assert np.allclose((behind - on)[~ARM_JOINTS], 0.03) and np.allclose((behind - on)[ARM_JOINTS], 0.02)
 
 
 def test_the_hands_hold_a_tilted_box_back_toward_its_planned_tilt() -> None:
@@ -152,3 +136,60 @@ def test_the_hands_hold_a_tilted_box_back_toward_its_planned_tilt() -> None:
     n = np.array([0.0, 1.0, 0.0])
     hold = controller._hold_torque(ref, 1, "box", tilted, n)
     assert hold[1] < 0 and np.linalg.norm(hold) <= controller.gains.max_hold_torque + 1e-12
+
+
+def _distinct(rng: np.random.Generator, n: int) -> np.ndarray:
+    """``n`` floats, all different (a field written to another's slot cannot go unseen)."""
+    return rng.permutation(n) + rng.uniform(0.1, 0.9, n)
+
+
+def test_the_servo_command_layout_round_trips_every_field() -> None:
+    rng = np.random.default_rng(11)
+    v = _distinct(rng, ServoCommand.SIZE)
+    n = g1.NUM_JOINTS
+    command = ServoCommand(v[:n], v[n : 2 * n], v[2 * n : 3 * n], v[3 * n : 4 * n], v[4 * n : 4 * n + 13], float(v[-1]))
+    flat = command.to_vector()
+    assert ServoCommand.SIZE == 130 and flat.shape == (130,)
+    np.testing.assert_array_equal(flat, v)  # the documented order: targets, plan positions, velocities, feedforward, pelvis, time
+    back = ServoCommand.from_vector(flat)
+    for name in ("joint_targets", "plan_positions", "plan_velocities", "feedforward", "pelvis"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(command, name), err_msg=name)
+    assert back.time_s == command.time_s and isinstance(back.time_s, float)
+    flat[0] = -1.0  # the parsed command owns its floats: later writes to the stored vector do not reach it
+    assert back.joint_targets[0] == v[0]
+    with pytest.raises(ValueError, match="ServoCommand.*130"):
+        ServoCommand.from_vector(np.zeros(129))
+
+
+def test_the_assist_output_layout_round_trips_every_field() -> None:
+    rng = np.random.default_rng(12)
+    v = _distinct(rng, AssistOutput.SIZE)
+    out = AssistOutput(v[0:3], v[3:6], float(v[6]), float(v[7]), v[8:11], v[11:14])
+    flat = out.to_vector()
+    assert AssistOutput.SIZE == 14
+    np.testing.assert_array_equal(flat, v)  # force, torque, the two impulses, couple force, yaw torque
+    back = AssistOutput.from_vector(flat)
+    for name in ("force", "torque", "couple_force", "yaw_torque"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(out, name), err_msg=name)
+    assert (back.force_impulse, back.torque_impulse) == (out.force_impulse, out.torque_impulse)
+    # On the pelvis: (yaw torque, force - couple); on the torso: (0, couple).
+    np.testing.assert_array_equal(back.body_wrenches(), [[*v[11:14], *(v[0:3] - v[8:11])], [0.0, 0.0, 0.0, *v[8:11]]])
+    with pytest.raises(ValueError, match="AssistOutput.*14"):
+        AssistOutput.from_vector(np.zeros(15))
+
+
+def test_the_servo_command_of_a_command_recovers_the_plan_positions() -> None:
+    controller = AssistedController({}, {})
+    ref = _reference((False, False, True, True), (5.0, 5.0))
+    cmd = controller(ref, 3)
+    servo = ServoCommand.from_command(cmd, 0.06)
+    np.testing.assert_allclose(servo.plan_positions, ref.joint_positions[3], rtol=0.0, atol=1e-12)
+    np.testing.assert_array_equal(servo.plan_velocities, cmd.joint_velocities)
+    np.testing.assert_array_equal(servo.pelvis, cmd.pelvis)
+    assert servo.time_s == 0.06
+
+
+def test_the_assist_core_imports_no_simulator() -> None:
+    code = "import sys, oc_drake.assist\nprint(','.join(m for m in ('pydrake', 'mujoco', 'torch') if m in sys.modules))"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.strip() == ""

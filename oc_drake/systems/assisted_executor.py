@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from math import sqrt
 from typing import Any
 
 import numpy as np
@@ -12,7 +11,7 @@ from pydrake.multibody.plant import ExternallyAppliedSpatialForce
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, EventStatus, LeafSystem
 
 from oc_drake.adapters import DrakeRobotAdapter
-from oc_drake.assist import AssistCommand, AssistedController, AssistGains, joint_servo_targets, pack_joint_command, pelvis_wrench
+from oc_drake.assist import AssistCommand, AssistedController, AssistGains, AssistOutput, ServoCommand, servo_step
 from oc_drake.models import g1
 from oc_drake.plan import Plan
 from oc_drake.state import ObjectStates
@@ -21,9 +20,8 @@ from oc_drake.systems.profiling import timed_callback
 from oc_drake.systems.values import expect
 from oc_drake.timing import CONTROL_PERIOD_S, PHYSICS_TIME_STEP_S
 
-ASSIST_SIZE = 14
-"""The ``assist`` output: force on the pelvis (3, N), the whole torque (3, N m), the force and torque
-impulses so far (N s, N m s), the couple's force on the torso (3, N), the yaw torque on the pelvis (3, N m)."""
+ASSIST_SIZE = AssistOutput.SIZE
+"""Length of the ``assist`` output, an `oc_drake.assist.AssistOutput` in its flat form."""
 
 
 class AssistedExecutor(LeafSystem):
@@ -47,9 +45,9 @@ class AssistedExecutor(LeafSystem):
 
     - every 20 ms (the control tick): the command for the plan's frame of the tick: joint
       targets with the static feedforward, the plan's joint velocities, the pelvis target;
-    - every 5 ms (the physics step), from the plant state: the PD desired state (58:
-      `oc_drake.assist.joint_servo_targets`, then the plan's joint velocities) and the
-      clipped pelvis wrench. The pelvis alone is light and the wrists are lighter, so an
+    - every 5 ms (the physics step), from the plant state: `oc_drake.assist.servo_step`, the PD
+      desired state (58: `oc_drake.assist.joint_servo_targets`, then the plan's joint
+      velocities) and the clipped pelvis wrench. The pelvis alone is light and the wrists are lighter, so an
       explicit servo held over 20 ms would chatter (see `oc_drake.assist.AssistGains`).
 
     ``pelvis_wrench`` is a list of two `ExternallyAppliedSpatialForce` (on the pelvis: the
@@ -84,7 +82,6 @@ class AssistedExecutor(LeafSystem):
         self._pelvis = pelvis.index()
         self._torso = plant.GetBodyByName(g1.TORSO_BODY, robot).index()
         self._torso_row = int(self._torso)
-        self._zero3 = np.zeros(3)
         self._wrench = [ExternallyAppliedSpatialForce(), ExternallyAppliedSpatialForce()]
         """_CalcWrench's two forces (pelvis, torso): their bodies and points are fixed, their wrenches set at each call."""
         for force, body in zip(self._wrench, (self._pelvis, self._torso), strict=True):
@@ -99,10 +96,11 @@ class AssistedExecutor(LeafSystem):
         initial = np.concatenate([np.asarray(initial_positions, dtype=float), np.zeros(g1.NUM_JOINTS)])
         self._desired = self.DeclareDiscreteState(BasicVector(initial))
         self._targets = self.DeclareDiscreteState(BasicVector(initial[: g1.NUM_JOINTS]))
-        # pack_joint_command (116), AssistCommand.pelvis (13), then the time the command was made
-        self._command = self.DeclareDiscreteState(4 * g1.NUM_JOINTS + 14)
+        self._command = self.DeclareDiscreteState(ServoCommand.SIZE)
+        """The last 50 Hz command, a `ServoCommand` in its flat form."""
         self._started = self.DeclareDiscreteState(1)
-        self._assist = self.DeclareDiscreteState(ASSIST_SIZE)
+        self._assist = self.DeclareDiscreteState(AssistOutput.SIZE)
+        """The assist of the last physics step, an `AssistOutput` in its flat form."""
         self.DeclarePeriodicDiscreteUpdateEvent(CONTROL_PERIOD_S, 0.0, self._Update)
         self.DeclarePeriodicDiscreteUpdateEvent(PHYSICS_TIME_STEP_S, 0.0, self._UpdateServo)
         self.desired_state_output = self.DeclareStateOutputPort("desired_state", self._desired)
@@ -118,16 +116,24 @@ class AssistedExecutor(LeafSystem):
 
     def impulses(self, context: Context) -> tuple[float, float]:
         """The assist's force impulse (N s) and torque impulse (N m s) so far."""
-        a = context.get_discrete_state(self._assist).value()
-        return float(a[6]), float(a[7])
+        a = self.assist(context)
+        return a.force_impulse, a.torque_impulse
+
+    def assist(self, context: Context) -> AssistOutput:
+        """The assist held in ``context`` (the ``assist`` output, named)."""
+        return AssistOutput.from_vector(context.get_discrete_state(self._assist).value())
+
+    def servo_command(self, context: Context) -> ServoCommand | None:
+        """The command the servo tracks in ``context``, or ``None`` before the first 50 Hz update."""
+        if context.get_discrete_state(self._started).value()[0] < 0.5:
+            return None
+        return ServoCommand.from_vector(context.get_discrete_state(self._command).value())
 
     def _CalcWrench(self, context: Context, output: AbstractValue) -> None:
-        a = context.get_discrete_state(self._assist).value()
+        wrenches = self.assist(context).body_wrenches()
         pelvis, torso = self._wrench  # set_value copies them into the output
-        # (torque, force) of each: on the pelvis the yaw torque and the force less the couple's half, on the torso that half
-        v = np.concatenate((a[11:14], a[0:3] - a[8:11], self._zero3, a[8:11]))
-        pelvis.F_Bq_W = SpatialForce(v[:6])
-        torso.F_Bq_W = SpatialForce(v[6:])
+        pelvis.F_Bq_W = SpatialForce(wrenches[0])
+        torso.F_Bq_W = SpatialForce(wrenches[1])
         output.set_value(self._wrench)
 
     def command(self, context: Context) -> AssistCommand:
@@ -139,43 +145,21 @@ class AssistedExecutor(LeafSystem):
     @timed_callback
     def _Update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         cmd = self.command(context)
-        packed = np.concatenate([pack_joint_command(cmd), cmd.pelvis, [context.get_time()]])
-        discrete_state.get_mutable_vector(self._command).SetFromVector(packed)
+        servo = ServoCommand.from_command(cmd, context.get_time())
+        discrete_state.get_mutable_vector(self._command).SetFromVector(servo.to_vector())
         discrete_state.get_mutable_vector(self._targets).SetFromVector(cmd.joint_targets)
         discrete_state.get_mutable_vector(self._started).SetFromVector([1.0])
         return EventStatus.Succeeded()
 
     @timed_callback
     def _UpdateServo(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
-        f0, f1, f2, t0, t1, t2, impulse_f, impulse_t = context.get_discrete_state(self._assist).value()[:8].tolist()
-        # The wrench just ending was held for one physics step: add its norm x 5 ms to the impulses.
-        impulse_f += sqrt(f0 * f0 + f1 * f1 + f2 * f2) * PHYSICS_TIME_STEP_S
-        impulse_t += sqrt(t0 * t0 + t1 * t1 + t2 * t2) * PHYSICS_TIME_STEP_S
-        if context.get_discrete_state(self._started).value()[0] > 0.5:  # nothing to track before the first tick
-            command = context.get_discrete_state(self._command).value()
-            n = 4 * g1.NUM_JOINTS
-            elapsed = context.get_time() - command[-1]
-            x = self.plant_state_input.Eval(context)
-            state = self._adapter.from_vectors(x[: self._nq], x[self._nq :])
-            desired = np.empty(2 * g1.NUM_JOINTS)
-            desired[: g1.NUM_JOINTS] = joint_servo_targets(command[:n], elapsed, state.joint_positions, self.gains)
-            desired[g1.NUM_JOINTS :] = command[2 * g1.NUM_JOINTS : 3 * g1.NUM_JOINTS]
+        x = self.plant_state_input.Eval(context)
+        state = self._adapter.from_vectors(x[: self._nq], x[self._nq :])
+        torso = self.body_poses_input.Eval(context)[self._torso_row].translation()
+        desired, assist = servo_step(
+            self.servo_command(context), context.get_time(), state, torso, self.assist(context), self.gains
+        )
+        if desired is not None:  # None before the first tick: the desired state holds its initial value
             discrete_state.get_mutable_vector(self._desired).SetFromVector(desired)
-            torso = self.body_poses_input.Eval(context)[self._torso_row].translation()
-            w = pelvis_wrench(
-                command[n : n + 13],
-                elapsed,
-                state.base_position,
-                state.base_quaternion,
-                state.base_linear_velocity,
-                state.base_angular_velocity,
-                torso,
-                self.gains,
-            )
-            # force, torque, the two impulses, couple force, yaw torque
-            a = np.concatenate((w.force, w.torque, (impulse_f, impulse_t), w.couple_force, w.yaw_torque))
-        else:
-            a = np.zeros(ASSIST_SIZE)
-            a[6], a[7] = impulse_f, impulse_t
-        discrete_state.get_mutable_vector(self._assist).SetFromVector(a)
+        discrete_state.get_mutable_vector(self._assist).SetFromVector(assist.to_vector())
         return EventStatus.Succeeded()

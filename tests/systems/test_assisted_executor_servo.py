@@ -1,4 +1,4 @@
-"""The executor's physics-rate servo and wrench output equal their numpy reference forms, in the assisted loop."""
+"""AssistedExecutor in the assisted loop: its updates and outputs are `oc_drake.assist`'s core on the same inputs."""
 
 from __future__ import annotations
 
@@ -6,13 +6,12 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from oc_drake.assist import joint_servo_targets
+from oc_drake.adapters import DrakeRobotAdapter
+from oc_drake.assist import AssistOutput, ServoCommand, servo_step
 from oc_drake.models import g1
 from oc_drake.planning.scenarios import random_scenario
 from oc_drake.systems.closed_loop import build_assisted_loop
 from oc_drake.tasks.stages import single_skill_task
-from oc_drake.timing import PHYSICS_TIME_STEP_S
-from tests.test_assist_equivalence import _reference_pelvis_wrench
 
 
 @pytest.fixture(scope="module")
@@ -26,54 +25,85 @@ def loop(tmp_path_factory):
     loop.logger.close()
 
 
-def _reference_servo(ex, context):
-    """`AssistedExecutor._UpdateServo` as it was: (desired state, assist) after one update."""
-    previous = context.get_discrete_state(ex._assist).value()
-    impulse_f = previous[6] + float(np.linalg.norm(previous[0:3])) * PHYSICS_TIME_STEP_S
-    impulse_t = previous[7] + float(np.linalg.norm(previous[3:6])) * PHYSICS_TIME_STEP_S
-    command = context.get_discrete_state(ex._command).value()
-    n = 4 * g1.NUM_JOINTS
-    elapsed = context.get_time() - command[-1]
-    x = ex.plant_state_input.Eval(context)
-    state = ex._adapter.from_vectors(x[: ex._nq], x[ex._nq :])
-    targets = joint_servo_targets(command[:n], elapsed, state.joint_positions, ex.gains)
-    desired = np.concatenate([targets, command[2 * g1.NUM_JOINTS : 3 * g1.NUM_JOINTS]])
-    torso = ex.body_poses_input.Eval(context)[int(ex._torso)].translation()
-    force, torque, couple, yaw = _reference_pelvis_wrench(
-        command[n : n + 13],
-        elapsed,
-        state.base_position,
-        state.base_quaternion,
-        state.base_linear_velocity,
-        state.base_angular_velocity,
-        torso,
-        ex.gains,
-    )
-    return desired, np.concatenate([force, torque, [impulse_f, impulse_t], couple, yaw])
+def _contexts(loop, simulator):
+    ex = loop.diagram.GetSubsystemByName("assisted_executor")
+    root = simulator.get_context()
+    return ex, ex.GetMyContextFromRoot(root), loop.scene.plant.GetMyContextFromRoot(root)
+
+
+def test_port_contract(loop):
+    loop, _ = loop
+    ex = loop.diagram.GetSubsystemByName("assisted_executor")
+    assert [ex.get_input_port(i).get_name() for i in range(ex.num_input_ports())] == [
+        "plan",
+        "objects",
+        "plant_state",
+        "body_poses",
+    ]
+    outputs = [ex.get_output_port(i).get_name() for i in range(ex.num_output_ports())]
+    assert outputs == ["desired_state", "joint_targets", "assist", "pelvis_wrench"]
+    assert ex.desired_state_output.size() == 2 * g1.NUM_JOINTS and ex.assist_output.size() == AssistOutput.SIZE
+    assert not ex.HasAnyDirectFeedthrough()
 
 
 @pytest.mark.parametrize("t", [0.3, 0.61, 1.0])
-def test_servo_and_wrench_equal_the_reference(loop, t):
+def test_the_servo_update_and_the_wrench_are_the_cores(loop, t):
     loop, simulator = loop
     simulator.AdvanceTo(t)
-    ex = loop.diagram.GetSubsystemByName("assisted_executor")
-    context = ex.GetMyContextFromRoot(simulator.get_context())
-    assert context.get_discrete_state(ex._started).value()[0] > 0.5
+    ex, context, plant_context = _contexts(loop, simulator)
+    command = ex.servo_command(context)
+    assert command is not None
+    # The last 50 Hz tick at or before t made it (Drake runs the tick at t as the next step starts).
+    assert command.time_s == pytest.approx(np.floor(t / 0.02 - 1e-9) * 0.02, abs=1e-9)
     updated = context.get_discrete_state().Clone()
     ex._UpdateServo(context, updated)
-    desired, assist = _reference_servo(ex, context)
-    np.testing.assert_allclose(updated.get_vector(int(ex._desired)).value(), desired, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(updated.get_vector(int(ex._assist)).value(), assist, rtol=0, atol=1e-9)
-    assert np.linalg.norm(assist[0:3]) > 0.0  # the assist acts: the comparison is not of zeros
 
-    out = ex.pelvis_wrench_output.Allocate()
-    ex._CalcWrench(context, out)
-    pelvis, torso = out.get_value()
-    a = context.get_discrete_state(ex._assist).value()
-    assert pelvis.body_index == ex._pelvis and torso.body_index == ex._torso
+    # The core, on the plant's own state and torso pose (not the executor's inputs: this checks the wiring too).
+    plant = loop.scene.plant
+    state = DrakeRobotAdapter(plant, loop.scene.robot).robot_state(plant_context)
+    torso = plant.EvalBodyPoseInWorld(plant_context, loop.scene.bodies[g1.TORSO_BODY]).translation()
+    desired, assist = servo_step(command, t, state, torso, ex.assist(context), ex.gains)
+    assert desired is not None
+    np.testing.assert_allclose(updated.get_vector(int(ex._desired)).value(), desired, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(updated.get_vector(int(ex._assist)).value(), assist.to_vector(), rtol=0, atol=1e-12)
+    assert np.linalg.norm(assist.force) > 0.0  # the assist acts: the comparison is not of zeros
+    assert assist.force_impulse > 0.0 and assist.torque_impulse > 0.0
+
+    held = ex.assist(context)
+    np.testing.assert_array_equal(ex.assist_output.Eval(context), held.to_vector())
+    assert ex.impulses(context) == (held.force_impulse, held.torque_impulse)
+    pelvis, torso_force = ex.pelvis_wrench_output.Eval(context)
+    assert pelvis.body_index == ex._pelvis and torso_force.body_index == ex._torso
     np.testing.assert_array_equal(pelvis.p_BoBq_B, np.zeros(3))
-    np.testing.assert_array_equal(torso.p_BoBq_B, np.zeros(3))
-    np.testing.assert_array_equal(pelvis.F_Bq_W.rotational(), a[11:14])
-    np.testing.assert_array_equal(pelvis.F_Bq_W.translational(), a[0:3] - a[8:11])
-    np.testing.assert_array_equal(torso.F_Bq_W.rotational(), np.zeros(3))
-    np.testing.assert_array_equal(torso.F_Bq_W.translational(), a[8:11])
+    np.testing.assert_array_equal(torso_force.p_BoBq_B, np.zeros(3))
+    np.testing.assert_array_equal(pelvis.F_Bq_W.rotational(), held.yaw_torque)
+    np.testing.assert_array_equal(pelvis.F_Bq_W.translational(), held.force - held.couple_force)
+    np.testing.assert_array_equal(torso_force.F_Bq_W.rotational(), np.zeros(3))
+    np.testing.assert_array_equal(torso_force.F_Bq_W.translational(), held.couple_force)
+
+
+def test_the_50hz_update_stores_the_controllers_command(loop):
+    loop, simulator = loop
+    ex, context, _ = _contexts(loop, simulator)
+    updated = context.get_discrete_state().Clone()
+    ex._Update(context, updated)
+    cmd = ex.command(context)
+    stored = ServoCommand.from_vector(updated.get_vector(int(ex._command)).value())
+    want = ServoCommand.from_command(cmd, context.get_time())
+    for name, _ in ServoCommand.FIELDS:
+        np.testing.assert_array_equal(getattr(stored, name), getattr(want, name), err_msg=name)
+    np.testing.assert_array_equal(updated.get_vector(int(ex._targets)).value(), cmd.joint_targets)
+
+
+def test_before_the_first_tick_the_servo_holds_its_initial_targets(loop):
+    loop, _ = loop
+    ex = loop.diagram.GetSubsystemByName("assisted_executor")
+    root = loop.diagram.CreateDefaultContext()
+    loop.scene.set_initial_state(loop.scene.plant.GetMyContextFromRoot(root))
+    context = ex.GetMyContextFromRoot(root)
+    assert ex.servo_command(context) is None
+    initial = context.get_discrete_state(ex._desired).value().copy()
+    updated = context.get_discrete_state().Clone()
+    ex._UpdateServo(context, updated)
+    np.testing.assert_array_equal(updated.get_vector(int(ex._desired)).value(), initial)
+    np.testing.assert_array_equal(updated.get_vector(int(ex._assist)).value(), np.zeros(AssistOutput.SIZE))
