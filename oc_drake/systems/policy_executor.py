@@ -8,15 +8,14 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, EventStatus, LeafSystem
 
+from oc_drake.actions import absolute_targets, active_object_pose
 from oc_drake.contact_flow import FLOW_SIZE
 from oc_drake.models import g1
 from oc_drake.observation import (
     FRAME_OBS_SIZE,
     HISTORY,
-    ObjectPose,
     frame_observation,
     initial_history,
-    no_object,
     policy_observation,
     push_history,
 )
@@ -42,7 +41,7 @@ class PolicyExecutor(LeafSystem):
         - action
 
     Discrete state: the history (5 x 138, newest first), the last action (29), the PD desired
-    state (58: nominal pose + action x `g1.ACTION_SCALE`, then zero velocities) and a flag set
+    state (58: `oc_drake.actions.absolute_targets` of the action, then zero velocities) and a flag set
     at the first update, which fills the history with its first frame. ``desired_state`` and
     ``action`` are state outputs (held between ticks, no direct feedthrough).
 
@@ -73,19 +72,13 @@ class PolicyExecutor(LeafSystem):
         """(5, 138) the observation history in ``context`` (newest first)."""
         return context.get_discrete_state(self._history).value().reshape(HISTORY, FRAME_OBS_SIZE).copy()
 
-    def _object(self, objects: ObjectStates) -> ObjectPose:
-        if self._active is None or self._active not in objects.names:
-            return no_object()
-        pose = objects.pose(self._active)
-        return ObjectPose(pose[:3], pose[3:], self._half[self._active], np.array(1.0))
-
     @timed_callback
     def _Update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         robot = expect(self.robot_input.Eval(context), RobotSnapshot, "robot")
         objects = expect(self.objects_input.Eval(context), ObjectStates, "objects")
         flow = self.contact_flow_input.Eval(context)
         last = context.get_discrete_state(self._action).value()
-        frame = frame_observation(robot.state, robot.bodies, self._object(objects), last)
+        frame = frame_observation(robot.state, robot.bodies, active_object_pose(objects, self._active, self._half), last)
         if context.get_discrete_state(self._started).value()[0] < 0.5:
             history = initial_history(frame)
         else:
@@ -93,7 +86,7 @@ class PolicyExecutor(LeafSystem):
         action = self._policy(policy_observation(flow, history))
         discrete_state.get_mutable_vector(self._history).SetFromVector(history.ravel())
         discrete_state.get_mutable_vector(self._action).SetFromVector(action)
-        targets = g1.NOMINAL_POSES[g1.DEFAULT_POSE] + g1.ACTION_SCALE * action
+        targets = absolute_targets(action)
         discrete_state.get_mutable_vector(self._desired).SetFromVector(np.concatenate([targets, np.zeros(g1.NUM_JOINTS)]))
         discrete_state.get_mutable_vector(self._started).SetFromVector([1.0])
         return EventStatus.Succeeded()

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from oc_drake.observation import FRAME_OBS_SIZE, HISTORY
+from oc_drake.actions import active_object_pose, joint_targets
+from oc_drake.observation import FRAME_OBS_SIZE, HISTORY, frame_observation
 from oc_drake.planning.scenarios import random_scenario
 from oc_drake.policy.model import ExportedPolicy, TransformerActor, random_checkpoint
 from oc_drake.systems.closed_loop import build_policy_loop
@@ -79,3 +80,24 @@ def test_runs_2s_holds_at_50hz_shifts_history_and_resets_exactly(loop):
         np.testing.assert_array_equal(h1[1], h0[0])
         np.testing.assert_array_equal(h1[2:], h0[1:-1])
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_the_update_is_the_action_mapping_and_the_observation_core(loop):
+    built, simulator, _ = loop
+    simulator.AdvanceTo(simulator.get_context().get_time() + 0.1)  # past the first tick, wherever the earlier tests left it
+    ex = built.executor
+    context = ex.GetMyContextFromRoot(simulator.get_context())
+    updated = context.get_discrete_state().Clone()
+    ex._Update(context, updated)
+    robot = ex.robot_input.Eval(context)
+    obj = active_object_pose(ex.objects_input.Eval(context), ex._active, ex._half)
+    assert float(obj.present) == 1.0  # the carried box is in the observation: its path is compared too
+    last = context.get_discrete_state(ex._action).value()
+    frame = frame_observation(robot.state, robot.bodies, obj, last)
+    history = updated.get_vector(int(ex._history)).value().reshape(HISTORY, FRAME_OBS_SIZE)
+    np.testing.assert_array_equal(history[0], frame)
+    action = updated.get_vector(int(ex._action)).value()
+    assert np.abs(action).max() > 0.0
+    desired = updated.get_vector(int(ex._desired)).value()
+    np.testing.assert_array_equal(desired[:29], joint_targets(action, "absolute"))
+    np.testing.assert_array_equal(desired[29:], np.zeros(29))
