@@ -38,8 +38,8 @@ class AssistedExecutor(LeafSystem):
         output_ports:
         - desired_state
         - joint_targets
-        - pelvis_wrench
         - assist
+        - pelvis_wrench
 
     Two periodic updates:
 

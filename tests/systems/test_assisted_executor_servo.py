@@ -31,19 +31,11 @@ def _contexts(loop, simulator):
     return ex, ex.GetMyContextFromRoot(root), loop.scene.plant.GetMyContextFromRoot(root)
 
 
-def test_port_contract(loop):
+def test_port_sizes(loop):
+    # Names, order, feedthrough, hold and reset: tests/systems/test_conformance.py.
     loop, _ = loop
     ex = loop.diagram.GetSubsystemByName("assisted_executor")
-    assert [ex.get_input_port(i).get_name() for i in range(ex.num_input_ports())] == [
-        "plan",
-        "objects",
-        "plant_state",
-        "body_poses",
-    ]
-    outputs = [ex.get_output_port(i).get_name() for i in range(ex.num_output_ports())]
-    assert outputs == ["desired_state", "joint_targets", "assist", "pelvis_wrench"]
     assert ex.desired_state_output.size() == 2 * g1.NUM_JOINTS and ex.assist_output.size() == AssistOutput.SIZE
-    assert not ex.HasAnyDirectFeedthrough()
 
 
 @pytest.mark.parametrize("t", [0.3, 0.61, 1.0])

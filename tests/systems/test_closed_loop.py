@@ -35,7 +35,7 @@ def test_every_meta_skill_runs_with_the_kinematic_executor(skill, tmp_path):
     assert written["success"] is True
     timing = written["systems_ms"]
     assert set(timing) >= {"cf_gen", "contact_flow_sampler", "failure_monitor", "kinematic_executor", "mcap_logger"}
-    assert abs(timing["contact_flow_sampler"]["calls"] - n) <= 2 and timing["cf_gen"]["p95_ms"] >= 0
+    assert abs(timing["contact_flow_sampler"]["calls"] - n) <= 2 and timing["cf_gen"]["p95_ms"] > 0
     assert (tmp_path / "replay.html").stat().st_size > 100_000
 
 

@@ -56,16 +56,9 @@ def loop():
     return diagram, simulator, sampler, robot, scene
 
 
-def test_port_contract():
-    sampler = ContactFlowSampler()
-    assert [sampler.get_input_port(i).get_name() for i in range(sampler.num_input_ports())] == ["plan", "robot"]
-    assert [sampler.get_output_port(i).get_name() for i in range(sampler.num_output_ports())] == ["contact_flow"]
-    assert sampler.contact_flow_output.size() == FLOW_SIZE == 539
-    assert not sampler.HasAnyDirectFeedthrough()
-    scene = build_drake_scene(default_scene(), visual=False)
-    robot = RobotStateSystem(plant=scene.plant, robot=scene.robot)
-    assert [robot.get_input_port(i).get_name() for i in range(2)] == ["plant_state", "body_poses"]
-    assert robot.robot_output.get_name() == "robot"
+def test_port_sizes():
+    # Names, order, feedthrough, hold and reset: tests/systems/test_conformance.py.
+    assert ContactFlowSampler().contact_flow_output.size() == FLOW_SIZE == 539
 
 
 def test_update_equals_the_core():
@@ -112,35 +105,6 @@ def _run(simulator, sampler, diagram, until: float, step: float):
         times.append(t)
         flows.append(sampler.contact_flow_output.Eval(sampler_context).copy())
     return np.array(times), np.array(flows)
-
-
-def test_output_changes_only_at_multiples_of_20ms(loop):
-    diagram, simulator, sampler, _, _ = loop
-    initial = simulator.get_context().Clone()
-    try:
-        simulator.Initialize()
-        times, flows = _run(simulator, sampler, diagram, 0.4, 0.005)
-        changed = np.flatnonzero(np.any(np.diff(flows, axis=0) != 0, axis=1)) + 1
-        assert len(changed) >= 15  # the plan moves: the flow changes nearly every tick
-        for i in changed:
-            # A change shows first at the sample that follows a multiple of 20 ms.
-            tick_time = np.floor(times[i] / 0.02 + 1e-9) * 0.02
-            assert times[i - 1] < tick_time + 1e-9 <= times[i] + 1e-9, times[i]
-        assert np.any(flows[0] != 0)  # the t = 0 update ran
-    finally:
-        simulator.get_mutable_context().SetTimeStateAndParametersFrom(initial)
-
-
-def test_reset_from_a_cloned_context_repeats_the_run(loop):
-    diagram, simulator, sampler, _, _ = loop
-    initial = simulator.get_context().Clone()
-    runs = []
-    for _ in range(2):
-        simulator.get_mutable_context().SetTimeStateAndParametersFrom(initial)
-        simulator.Initialize()
-        runs.append(_run(simulator, sampler, diagram, 0.3, 0.02)[1])
-    np.testing.assert_array_equal(runs[0], runs[1])
-    simulator.get_mutable_context().SetTimeStateAndParametersFrom(initial)
 
 
 def test_robot_state_system_matches_the_plant(loop):

@@ -68,13 +68,11 @@ def _tick(system, context, tick: int) -> None:
     context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
 
 
-def test_port_contract():
+def test_ports_config_and_period():
+    # Names, order, feedthrough, hold and reset: tests/systems/test_conformance.py.
     system = FailureMonitorSystem()
-    assert [system.get_input_port(i).get_name() for i in range(system.num_input_ports())] == ["plan", "objects"]
-    assert [system.get_output_port(i).get_name() for i in range(system.num_output_ports())] == ["deviation", "replan_request"]
     assert system.deviation_output.size() == 1 and system.replan_request_output.size() == 1
     assert system.plan_input is system.GetInputPort("plan") and system.objects_input is system.GetInputPort("objects")
-    assert not system.HasAnyDirectFeedthrough()
     assert system.config == MonitorConfig()
     attribute = system.GetUniquePeriodicDiscreteUpdateAttribute()
     assert (attribute.period_sec(), attribute.offset_sec()) == (0.02, 0.0)
@@ -202,7 +200,7 @@ def _core_run(plan: Plan, drop_s: float, ticks: int) -> list[MonitorState]:
     return states
 
 
-def test_outputs_change_only_at_multiples_of_20ms():
+def test_outputs_change_at_ticks_and_hold_the_cores_state_between_them():
     diagram, simulator, monitor = _diagram(drop_s=0.3)
     simulator.Initialize()
     times, values = _sample(simulator, monitor, 1.0, 0.005)
@@ -222,15 +220,3 @@ def test_outputs_change_only_at_multiples_of_20ms():
     lift = int(np.flatnonzero(_lift_plan().reference.contacts[:, 0])[0])
     before = times < min(0.3, lift * 0.02) - 1e-9
     assert before.sum() >= 40 and np.all(values[before] == 0.0)
-
-
-def test_reset_from_a_cloned_context_repeats_the_run():
-    diagram, simulator, monitor = _diagram(drop_s=0.3)
-    initial = simulator.get_context().Clone()
-    runs = []
-    for _ in range(2):
-        simulator.get_mutable_context().SetTimeStateAndParametersFrom(initial)
-        simulator.Initialize()
-        runs.append(_sample(simulator, monitor, 1.0, 0.01)[1])
-    np.testing.assert_array_equal(runs[0], runs[1])
-    assert runs[0][:, 1].max() == 1.0 and runs[0][:, 0].max() > 0.15

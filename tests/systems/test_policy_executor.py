@@ -24,13 +24,11 @@ def loop(tmp_path_factory):
     return built, simulator, checkpoint
 
 
-def test_port_contract(loop):
+def test_port_sizes(loop):
+    # Names, order, feedthrough, hold and reset: tests/systems/test_conformance.py.
     built, _, _ = loop
     ex = built.executor
-    assert [ex.get_input_port(i).get_name() for i in range(ex.num_input_ports())] == ["contact_flow", "robot", "objects"]
-    assert [ex.get_output_port(i).get_name() for i in range(ex.num_output_ports())] == ["desired_state", "action"]
     assert ex.desired_state_output.size() == 58 and ex.action_output.size() == 29 and ex.contact_flow_input.size() == 539
-    assert not ex.HasAnyDirectFeedthrough()
 
 
 def test_the_exported_policy_matches_the_module(tmp_path):
