@@ -22,8 +22,9 @@ from oc_drake.models.scene import SceneSpec
 from oc_drake.monitor import MonitorConfig
 from oc_drake.planning.cfgen import CfGenConfig, object_states_from_scene, robot_state_from_scene
 from oc_drake.reference import MotionLimits
+from oc_drake.replanning import PHASE_CHECK_DEVIATION
 from oc_drake.systems.assisted_executor import AssistedExecutor
-from oc_drake.systems.cf_gen import PHASE_CHECK_DEVIATION, CfGenSystem
+from oc_drake.systems.cf_gen import CfGenSystem
 from oc_drake.systems.contact_flow_sampler import ContactFlowSampler
 from oc_drake.systems.failure_monitor import FailureMonitorSystem
 from oc_drake.systems.kinematic_executor import KinematicExecutor

@@ -1,4 +1,7 @@
-"""CfGenSystem: port contract, the first plan at initialization, replans on request, reset repeatability."""
+"""CfGenSystem in Drake: ports, the first plan at initialization, the request port, state kept, reset repeatability.
+
+The policy's branches are tested without Drake in tests/test_replanning.py; these run it with the real planner.
+"""
 
 from __future__ import annotations
 
@@ -13,6 +16,7 @@ from oc_drake.observation import body_poses_from_state
 from oc_drake.plan import Plan
 from oc_drake.planning.cfgen import object_states_from_scene, robot_state_from_scene
 from oc_drake.planning.scenarios import random_scenario
+from oc_drake.replanning import REPLAN_RETRY_TICKS
 from oc_drake.state import ObjectStates, RobotSnapshot
 from oc_drake.systems.cf_gen import CfGenSystem
 from oc_drake.tasks.chains import chain_scenario
@@ -49,8 +53,9 @@ def test_port_contract(scenario):
     assert not cf.HasAnyDirectFeedthrough()
 
 
-def test_first_plan_at_initialization_and_no_replan_without_cause(scenario):
-    diagram, cf = _diagram(scenario, 0.0)
+@pytest.mark.parametrize("request_value", [0.0, 0.5])  # a request is a value above 0.5
+def test_first_plan_at_initialization_and_no_replan_without_cause(scenario, request_value):
+    diagram, cf = _diagram(scenario, request_value)
     sim = Simulator(diagram)
     sim.Initialize()
     ctx = cf.GetMyContextFromRoot(sim.get_context())
@@ -127,7 +132,6 @@ def test_stage_machine_skips_completed_stages_and_finishes():
 
 def test_a_replan_that_cannot_be_planned_keeps_the_plan_and_retries_later(scenario, monkeypatch):
     from oc_drake.errors import PlanningError
-    from oc_drake.systems.cf_gen import REPLAN_RETRY_TICKS
 
     scene, goal, _ = scenario
     planner = TaskPlanner(

@@ -165,7 +165,7 @@ def test_a_box_dropped_in_physics_is_picked_up_again_and_the_carry_succeeds(tmp_
 
 def test_the_physical_loops_tolerate_more_deviation_than_the_kinematic_one():
     from oc_drake.monitor import MonitorConfig
-    from oc_drake.systems.cf_gen import PHASE_CHECK_DEVIATION
+    from oc_drake.replanning import PHASE_CHECK_DEVIATION
     from oc_drake.systems.closed_loop import (
         PHYSICAL_MONITOR,
         PHYSICAL_PHASE_CHECK_DEVIATION,
