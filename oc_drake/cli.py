@@ -306,8 +306,9 @@ def _plan_skill(args: argparse.Namespace) -> int:
 
 
 def _plan_task(args: argparse.Namespace, scene, task) -> int:  # type: ignore[no-untyped-def]
-    from oc_drake.planning.cfgen import object_states_from_scene, robot_state_from_scene
-    from oc_drake.tasks.stages import TaskPlanner, predicted_objects
+    from oc_drake.planning.goals import object_states_from_scene, robot_state_from_scene
+    from oc_drake.planning.task_planner import TaskPlanner
+    from oc_drake.tasks.stages import predicted_objects
 
     planner = TaskPlanner(scene, task)
     objects = object_states_from_scene(scene)

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,10 +46,20 @@ from oc_drake.planning.anchors import (
     push_anchor,
     slide_anchor,
 )
+from oc_drake.planning.goals import (
+    HANDS_OFF,
+    HANDS_ON,
+    SKILLS,
+    TEMPLATES,
+    CfGenConfig,
+    Goal,
+    object_states_from_scene,
+    robot_state_from_scene,
+)
 from oc_drake.planning.ik import PALM_NORMAL, PALM_TANGENT, HandTarget, KeyframeSolver, KeyframeTargets
 from oc_drake.planning.legs import solve_leg
-from oc_drake.planning.locomotion import Stance, StepLimits, feet_positions, walk_phases
-from oc_drake.reference import Keyframe, MotionLimits, Phase, Reference, build_reference, hold_reference, transform_reference
+from oc_drake.planning.locomotion import Stance, feet_positions, walk_phases
+from oc_drake.reference import Keyframe, Phase, Reference, build_reference, hold_reference, transform_reference
 from oc_drake.spatial import quat_multiply, quat_to_rotation, yaw_of_rotation, yaw_quaternion, yaw_rotation
 from oc_drake.state import ObjectStates, RobotState
 
@@ -57,36 +67,6 @@ FloatArray = NDArray[np.float64]
 PELVIS_BACK = 0.15
 """How far behind the feet's midpoint a two-handed keyframe may put the pelvis, m (to keep the centre of mass over the feet)."""
 
-SKILLS: dict[str, tuple[str, ...]] = {
-    "carry-box": ("box",),
-    "relocate-ball": ("ball",),
-    "push-suitcase": ("suitcase", "box"),
-    "slide-box": ("box", "suitcase"),
-    "kick-ball": ("ball",),
-}
-"""Each meta-skill and the object kinds it applies to."""
-
-TEMPLATES: dict[str, tuple[tuple[str, tuple[bool, bool]], ...]] = {
-    "carry-box": (
-        ("approach", (False, False)), ("crouch_grasp", (False, False)), ("lift", (True, True)),
-        ("transport", (True, True)), ("crouch_place", (True, True)), ("recover", (False, False)),
-    ),
-    "relocate-ball": (
-        ("approach", (False, False)), ("crouch_grasp", (False, False)), ("lift", (True, True)),
-        ("transport", (True, True)), ("crouch_place", (True, True)), ("recover", (False, False)),
-    ),
-    "push-suitcase": (
-        ("approach", (False, False)), ("crouch_contact", (True, True)), ("align", (True, True)),
-        ("push", (True, True)), ("recover", (False, False)),
-    ),
-    "slide-box": (("approach", (False, False)), ("slide", (False, False))),
-    "kick-ball": (("approach", (False, False)), ("strike", (False, False)), ("recover", (False, False))),
-}  # fmt: skip
-"""Phase order and hand contact flags of each template (optional phases may be skipped: ``waypoint``,
-``stand`` before, ``align`` when already aligned, ``approach`` when already there)."""
-
-HANDS_OFF = (False, False, True, True)
-HANDS_ON = (True, True, True, True)
 CARRY_PALM_HEIGHT = 0.85
 """Palm height while carrying, m."""
 LIFT_CLEARANCE = 0.10
@@ -107,46 +87,6 @@ SUPPORT_CLEARANCE = 0.12
 """How far outside a table's or shelf's footprint the pelvis stands, m (room for the feet and knees)."""
 STAND_TOLERANCE = 0.12
 """Largest joint deviation from the nominal pose (rad) that still counts as standing."""
-
-
-@dataclass(frozen=True)
-class Goal:
-    """An object-level goal.
-
-    Attributes:
-        skill: one of `SKILLS`.
-        object: the object's name in the scene.
-        position: (2,) target x, y of the object's centre (for kick-ball: where the ball should go), m.
-        yaw: target heading of the object, rad, or ``None`` to keep its heading relative to the robot.
-        support: name of a static prop to place the object on (carry-box, relocate-ball), or ``None`` for the floor.
-    """
-
-    skill: str
-    object: str
-    position: FloatArray
-    yaw: float | None = None
-    support: str | None = None
-    support_top: float | None = None
-    """Height of the support's top, m; resolved by `CfGen.plan` from the current object states."""
-
-
-@dataclass(frozen=True)
-class CfGenConfig:
-    """Planner switches (each is an ablation of the paper) and limits.
-
-    Attributes:
-        torso_adaptation: pelvis height and pitch follow the object (else fixed at standing).
-        wrist_adaptation: palms turn to face the contact faces (else hand orientation is free).
-        face_choice: choose the contact faces from the approach direction (else always the object's -x side).
-        limits: per-DoF velocity, acceleration and jerk limits that time the phases.
-        step_limits: footstep limits.
-    """
-
-    torso_adaptation: bool = True
-    wrist_adaptation: bool = True
-    face_choice: bool = True
-    limits: MotionLimits = field(default_factory=MotionLimits)
-    step_limits: StepLimits = field(default_factory=StepLimits)
 
 
 def _yaw_of_quat(q: FloatArray) -> float:
@@ -979,19 +919,6 @@ def _pitch_only(q: FloatArray) -> FloatArray:
     """The pelvis quaternion with its yaw removed."""
     yaw = _yaw_of_quat(q)
     return quat_multiply(yaw_quaternion(-yaw), q)
-
-
-def object_states_from_scene(scene: SceneSpec) -> ObjectStates:
-    """The scene's movable objects at their initial poses, at rest."""
-    movable = scene.movable_objects
-    poses = np.array([[*o.pose.position, *o.pose.quaternion] for o in movable]).reshape(-1, 7)
-    return ObjectStates(tuple(o.name for o in movable), poses, np.zeros((len(movable), 6)))
-
-
-def robot_state_from_scene(scene: SceneSpec) -> RobotState:
-    """The scene's initial robot state, at rest."""
-    pose = scene.robot.base_pose()
-    return RobotState.standing(scene.robot.joint_vector(), np.array(pose.position), np.array(pose.quaternion))
 
 
 __all__: Sequence[str] = (

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from oc_drake.models.scene import SceneSpec, scene_from_dict
-from oc_drake.planning.cfgen import SKILLS, Goal
+from oc_drake.planning.goals import SKILLS, Goal
 from oc_drake.spatial import yaw_quaternion
 
 

@@ -11,12 +11,12 @@ from pydrake.systems.framework import Context, EventStatus, LeafSystem, State
 from oc_drake.errors import PlanningError
 from oc_drake.monitor import object_deviation
 from oc_drake.plan import Plan
+from oc_drake.planning.task_planner import TaskPlanner
 from oc_drake.reference import Keyframe, hold_reference
 from oc_drake.state import ObjectStates, RobotSnapshot
 from oc_drake.systems.contact_flow_sampler import control_tick
 from oc_drake.systems.profiling import timed_callback
 from oc_drake.systems.values import expect
-from oc_drake.tasks.stages import TaskPlanner
 from oc_drake.timing import CONTROL_PERIOD_S
 
 PHASE_CHECK_DEVIATION = 0.05

@@ -20,7 +20,8 @@ from oc_drake.assist import AssistGains
 from oc_drake.models.drake_builder import DrakeScene, build_drake_scene
 from oc_drake.models.scene import SceneSpec
 from oc_drake.monitor import MonitorConfig
-from oc_drake.planning.cfgen import CfGenConfig, object_states_from_scene, robot_state_from_scene
+from oc_drake.planning.goals import CfGenConfig, object_states_from_scene, robot_state_from_scene
+from oc_drake.planning.task_planner import TaskPlanner
 from oc_drake.reference import MotionLimits
 from oc_drake.systems.assisted_executor import AssistedExecutor
 from oc_drake.systems.cf_gen import PHASE_CHECK_DEVIATION, CfGenSystem
@@ -31,7 +32,6 @@ from oc_drake.systems.mcap_logger import McapLogger
 from oc_drake.systems.object_states import ObjectStatesSystem
 from oc_drake.systems.policy_executor import PolicyExecutor
 from oc_drake.systems.robot_state import RobotStateSystem
-from oc_drake.tasks.stages import TaskPlanner
 from oc_drake.tasks.task import Task
 
 

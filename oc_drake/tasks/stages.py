@@ -1,4 +1,7 @@
-"""The stage machine: which stage of a `Task` to work on, stage completion, and whole-task plans.
+"""The stage machine: which stage of a `Task` to work on, stage completion, task success.
+
+Pure (numpy only): the Drake diagram and the training env judge stages with this one code.
+The planner on top of it, `oc_drake.planning.task_planner.TaskPlanner`, needs Drake.
 
 Completion is defined here, in one place, and in ``docs/tasks.md``:
 
@@ -9,7 +12,7 @@ Completion is defined here, in one place, and in ``docs/tasks.md``:
 
 A task succeeds (`task_success`) when every stage is complete at once, every task object is at
 rest (its mean speed over the last 0.5 s below 5 cm/s and 0.5 rad/s) and the robot is upright (pelvis above 0.45 m, tilted
-less than 30 degrees). `TaskPlanner.current_stage` is the first
+less than 30 degrees). `StageMachine.current_stage` is the first
 stage that is not complete: after an earlier object was displaced (protocol III of the paper),
 that earlier stage is worked on again before the later ones.
 """
@@ -22,9 +25,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from oc_drake.models.scene import SceneSpec
-from oc_drake.planning.cfgen import CfGen, CfGenConfig, Goal
-from oc_drake.reference import Reference, quaternion_angle, reference_from_arrays
-from oc_drake.spatial import quat_to_rotation, yaw_of_rotation
+from oc_drake.planning.goals import Goal
+from oc_drake.reference import Reference
+from oc_drake.spatial import quat_to_rotation, rotation_angle, yaw_of_quat
 from oc_drake.state import ObjectStates, RobotState
 from oc_drake.tasks.task import Stage, Target, Task
 
@@ -76,7 +79,7 @@ def objects_at_rest(before: ObjectStates, after: ObjectStates, names: tuple[str,
     for name in names:
         p0, p1 = before.pose(name), after.pose(name)
         speed = float(np.linalg.norm(p1[:3] - p0[:3])) / window_s
-        turn = quaternion_angle(p0[3:], p1[3:]) / window_s
+        turn = float(rotation_angle(p0[3:], p1[3:])) / window_s
         if speed >= REST_SPEED_M_S or turn >= REST_ANGULAR_SPEED_RAD_S:
             return False
     return True
@@ -107,7 +110,7 @@ def stage_complete(scene: SceneSpec, stage: Stage, objects: ObjectStates) -> boo
         if abs(bottom - support_top(scene, stage, objects)) > REST_TOLERANCE_M:
             return False
         if stage.target.yaw is not None:
-            yaw = float(yaw_of_rotation(quat_to_rotation(pose[3:])))
+            yaw = float(yaw_of_quat(pose[3:]))
             period = math.pi / 2 if spec.kind == "box" else 2 * math.pi
             error = (yaw - stage.target.yaw + period / 2) % period - period / 2
             if abs(error) > YAW_TOLERANCE_RAD:
@@ -128,19 +131,23 @@ class TaskPlan:
     stage_starts: tuple[int, ...]
 
 
-class TaskPlanner:
-    """CF-Gen for a whole `Task`: the current stage, its plan, and the whole task in one reference.
+class StageMachine:
+    """Which stage of a `Task` to work on, and whether the task is done, judged from the object states.
+
+    Holds no memory of its own: the furthest stage started (``reached``) is kept by the caller
+    (`oc_drake.systems.cf_gen.CfGenSystem` keeps it in its abstract state).
 
     Args:
-        scene: the scene.
+        scene: the scene (the objects' kinds and sizes, the static supports).
         task: the task.
-        config: CF-Gen's switches.
+
+    Attributes:
+        object_names: the task's objects, each once, in the order the stages first name them.
     """
 
-    def __init__(self, scene: SceneSpec, task: Task, config: CfGenConfig | None = None) -> None:
+    def __init__(self, scene: SceneSpec, task: Task) -> None:
         self.scene = scene
         self.task = task
-        self.cfgen = CfGen(scene, config)
         self.object_names = tuple(dict.fromkeys(s.object for s in task.stages))
 
     def superseded(self, index: int, reached: int) -> bool:
@@ -174,55 +181,6 @@ class TaskPlanner:
         """
         at_rest = objects_at_rest(before, objects, self.object_names, window_s)
         return self.success(objects) and at_rest and robot_upright(robot)
-
-    def plan_stage(self, index: int, robot: RobotState, objects: ObjectStates, *, replan: bool = False) -> Reference:
-        """The reference of stage ``index`` from the current state, its object poses for every task object."""
-        goal = stage_goal(self.task.stages[index])
-        planner = self.cfgen.replan if replan else self.cfgen.plan
-        ref = planner(robot, objects, goal, stage=index)
-        return self._expand(ref, objects)
-
-    def stand_up(self, robot: RobotState, objects: ObjectStates) -> Reference:
-        """The robot's stand-up from where it is (`CfGen.stand_up`), with every task object where it is."""
-        return self._expand(self.cfgen.stand_up(robot, objects, self.object_names[0], stage=-1), objects)
-
-    def _expand(self, ref: Reference, objects: ObjectStates) -> Reference:
-        """``ref`` with poses for every task object: the active one as planned, the others where they are."""
-        poses = np.repeat(np.stack([objects.pose(n) for n in self.object_names])[None], ref.num_frames, axis=0)
-        for i, name in enumerate(ref.object_names):
-            poses[:, self.object_names.index(name)] = ref.object_poses[:, i]
-        return reference_from_arrays(
-            pelvis_position=ref.pelvis_position,
-            pelvis_quaternion=ref.pelvis_quaternion,
-            joint_positions=ref.joint_positions,
-            contacts=ref.contacts,
-            object_poses=poses,
-            object_names=self.object_names,
-            phase=ref.phase,
-            phase_names=ref.phase_names,
-            stage=ref.stage,
-        )
-
-    def plan_all(self, robot: RobotState, objects: ObjectStates) -> TaskPlan:
-        """Every stage planned in turn, each from where the previous one leaves robot and objects."""
-        pieces: list[Reference] = []
-        starts: list[int] = []
-        frames = 0
-        for index in range(len(self.task.stages)):
-            ref = self.plan_stage(index, robot, objects)
-            starts.append(max(0, frames - 1) if pieces else 0)
-            pieces.append(ref)
-            frames += ref.num_frames - (1 if len(pieces) > 1 else 0)
-            last = ref.keyframe(ref.num_frames - 1)
-            robot = RobotState.standing(last.joint_positions, last.pelvis_position, last.pelvis_quaternion)
-            poses = objects.poses.copy()
-            for i, name in enumerate(self.object_names):
-                poses[objects.names.index(name)] = last.object_poses[i]
-            objects = ObjectStates(objects.names, poses, objects.velocities)
-        whole = pieces[0]
-        for piece in pieces[1:]:
-            whole = whole.concatenate(piece)
-        return TaskPlan(whole, tuple(starts))
 
 
 def predicted_objects(plan: TaskPlan, objects: ObjectStates, frame: int = -1) -> ObjectStates:

@@ -11,12 +11,13 @@ from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 
 from oc_drake.observation import body_poses_from_state
 from oc_drake.plan import Plan
-from oc_drake.planning.cfgen import object_states_from_scene, robot_state_from_scene
+from oc_drake.planning.goals import object_states_from_scene, robot_state_from_scene
 from oc_drake.planning.scenarios import random_scenario
+from oc_drake.planning.task_planner import TaskPlanner
 from oc_drake.state import ObjectStates, RobotSnapshot
 from oc_drake.systems.cf_gen import CfGenSystem
 from oc_drake.tasks.chains import chain_scenario
-from oc_drake.tasks.stages import TaskPlanner, predicted_objects
+from oc_drake.tasks.stages import predicted_objects
 from oc_drake.tasks.task import Stage, Target, Task
 
 

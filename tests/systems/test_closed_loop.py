@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from oc_drake.logs import read_run_log
-from oc_drake.planning.cfgen import SKILLS
+from oc_drake.planning.goals import SKILLS
 from oc_drake.planning.scenarios import random_scenario
 from oc_drake.run import run_task
 from oc_drake.tasks.chains import chain_scenario

@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from oc_drake.planning.cfgen import object_states_from_scene, robot_state_from_scene
+from oc_drake.planning.goals import object_states_from_scene, robot_state_from_scene
+from oc_drake.planning.task_planner import TaskPlanner
 from oc_drake.state import ObjectStates
 from oc_drake.tasks.chains import CHAIN_TASKS, chain_scenario
-from oc_drake.tasks.stages import TaskPlanner, predicted_objects, stage_complete
+from oc_drake.tasks.stages import StageMachine, predicted_objects, stage_complete
 
 SCENES = 20
 
@@ -55,6 +56,29 @@ def test_stage_machine_advances_and_goes_back_for_a_displaced_object():
     fallen = done.pose("box1").copy()
     fallen[2] = 0.125
     assert not stage_complete(scene, task.stages[1], _with_pose(done, "box1", fallen))
+
+
+def test_the_stage_machine_alone_judges_a_hand_built_stack():
+    """No planner: three boxes put by hand onto the goal, one on the other, then one of them moved."""
+    scene, task = chain_scenario("stack-boxes", 0)
+    machine = StageMachine(scene, task)
+    assert machine.object_names == ("box0", "box1", "box2")
+    objects = object_states_from_scene(scene)
+    goal = task.stages[0].target.position_xy
+    poses, z = objects.poses.copy(), 0.0
+    for name in machine.object_names:
+        height = 2 * scene.object(name).half_extents[2]
+        poses[objects.names.index(name), :3] = [goal[0], goal[1], z + height / 2]
+        z += height
+    stacked = ObjectStates(objects.names, poses, objects.velocities)
+    assert machine.current_stage(objects) == 0
+    assert machine.success(stacked) and machine.current_stage(stacked, reached=2) is None
+    # The middle box 4 cm too high (not resting on box0): stage 1 is not complete.
+    raised = _with_pose(stacked, "box1", stacked.pose("box1") + np.array([0, 0, 0.04, 0, 0, 0, 0]))
+    assert machine.current_stage(raised, reached=2) == 1
+    # The top box 12 cm off the goal (pose tolerance 10 cm): stage 2.
+    off = _with_pose(stacked, "box2", stacked.pose("box2") + np.array([0.12, 0, 0, 0, 0, 0, 0]))
+    assert machine.current_stage(off, reached=2) == 2 and not machine.success(off)
 
 
 def test_a_superseded_stage_does_not_call_the_robot_back():

@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from oc_drake.planning.cfgen import object_states_from_scene, robot_state_from_scene
+from oc_drake.planning.goals import object_states_from_scene, robot_state_from_scene
 from oc_drake.planning.scenarios import random_scenario
+from oc_drake.planning.task_planner import TaskPlanner
 from oc_drake.spatial import quat_multiply, rotation_to_quat, yaw_quaternion
 from oc_drake.state import ObjectStates, RobotState
-from oc_drake.tasks.stages import TaskPlanner, objects_at_rest, robot_upright, single_skill_task
+from oc_drake.tasks.stages import StageMachine, objects_at_rest, robot_upright, single_skill_task
 
 
 def _objects(position, quaternion=(1.0, 0.0, 0.0, 0.0)) -> ObjectStates:
@@ -41,7 +42,7 @@ def test_upright_means_pelvis_high_and_not_tilted():
 
 def test_task_success_needs_all_three_parts():
     scene, goal = random_scenario("carry-box", 0)
-    planner = TaskPlanner(scene, single_skill_task(goal))
+    planner = StageMachine(scene, single_skill_task(goal))  # judging success needs no planner
     spec = scene.object("box")
     at_goal = _objects([goal.position[0], goal.position[1], spec.half_extents[2]])
     standing = robot_state_from_scene(scene)
