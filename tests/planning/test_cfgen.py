@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -279,3 +280,20 @@ def test_the_robot_stands_clear_of_the_table_it_picks_from():
             assert np.any(np.abs(local[:2]) > np.array(table.half_extents[:2])), f"seed {seed}: a toe inside the table"
         checked += 1
     assert checked >= 10
+
+
+def test_the_waypoint_goes_round_an_object_on_the_straight_path_only():
+    from oc_drake.planning.anchors import ObjectGeometry
+    from oc_drake.planning.skills import SkillPhases
+
+    def box_at(x: float, y: float) -> ObjectGeometry:
+        return ObjectGeometry("box", np.array([x, y, 0.15]), np.eye(3), np.array([0.15, 0.15, 0.15]))
+
+    start, goal = np.zeros(2), np.array([2.0, 0.0])
+    clearance = math.hypot(0.15, 0.15) + 0.30
+    # Just left of the path: pass it on the right, the clearance from its centre.
+    np.testing.assert_allclose(SkillPhases.waypoint(start, goal, box_at(1.0, 0.1)), [1.0, 0.1 - clearance])
+    np.testing.assert_allclose(SkillPhases.waypoint(start, goal, box_at(1.0, -0.1)), [1.0, -0.1 + clearance])
+    assert SkillPhases.waypoint(start, goal, box_at(1.0, 0.6)) is None  # clear of the path
+    assert SkillPhases.waypoint(start, goal, box_at(-0.5, 0.0)) is None  # behind the start
+    assert SkillPhases.waypoint(start, goal, box_at(2.5, 0.0)) is None  # beyond the goal

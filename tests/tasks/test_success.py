@@ -80,8 +80,8 @@ def test_stand_up_with_the_hands_at_the_box_lets_go_before_rising():
     up = planner.stand_up(at_box, objects)
     assert up.phase_name(0) == "recover"
     released = max(i for i in range(up.num_frames) if up.phase_name(i) == "recover")
-    left0, right0 = planner.cfgen._palms(up.keyframe(0))
-    left1, right1 = planner.cfgen._palms(up.keyframe(released))
+    left0, right0 = planner.cfgen.keyframes.palms(up.keyframe(0))
+    left1, right1 = planner.cfgen.keyframes.palms(up.keyframe(released))
     assert np.linalg.norm(left1 - right1) > np.linalg.norm(left0 - right0) + 0.05  # the palms backed out
     assert up.pelvis_position[released, 2] < up.pelvis_position[0, 2] + 0.05  # before rising
     assert up.pelvis_position[-1, 2] > up.pelvis_position[0, 2] + 0.1

@@ -1,0 +1,466 @@
+"""CF-Gen's five templates, phase by phase: the walks, the carry, the push, the slide and the kick.
+
+`SkillPhases` turns a goal into the list of `Phase` keyframes of its template (see
+`oc_drake.planning.goals.TEMPLATES`): contact anchors from the object's geometry (`anchors`),
+two-handed, standing and foot keyframes from a shared `KeyframeBuilder` (`keyframes`), walks from
+`locomotion`, and the support geometry from `supports`. `oc_drake.planning.cfgen.CfGen` calls it
+in the robot's local frame and times the phases into a `Reference`.
+
+- carry-box, relocate-ball: `carry` (approach, crouch_grasp, lift), then `transport_and_place`
+  (transport, crouch_place, recover); `carry_from_held` carries on from a held object.
+- push-suitcase: `push`; slide-box: `slide`; kick-ball: `kick`.
+- `approach` walks to a stance, through a `waypoint` beside the object when it stands in the way;
+  `let_go` backs the palms off an object before a stand-up.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from oc_drake.errors import PlanningError
+from oc_drake.models.scene import SceneSpec
+from oc_drake.planning.anchors import (
+    PRE_GRASP_CLEARANCE,
+    SQUEEZE_DEPTH,
+    HandAnchor,
+    ObjectGeometry,
+    grasp_anchor,
+    half_depth,
+    heading,
+    hold_distance,
+    kick_anchor,
+    push_anchor,
+    slide_anchor,
+)
+from oc_drake.planning.goals import HANDS_OFF, HANDS_ON, CfGenConfig, Goal
+from oc_drake.planning.keyframes import KeyframeBuilder
+from oc_drake.planning.locomotion import Stance, walk_phases
+from oc_drake.planning.supports import clear_of_support, support_height, support_under
+from oc_drake.reference import Keyframe, Phase
+from oc_drake.spatial import wrap_angle, yaw_of_quat, yaw_quaternion, yaw_rotation
+from oc_drake.state import RobotState
+
+FloatArray = NDArray[np.float64]
+
+CARRY_PALM_HEIGHT = 0.85
+"""Palm height while carrying, m."""
+LIFT_CLEARANCE = 0.10
+"""Minimum rise of a lifted object above where it was, m."""
+HANDS_AT_OBJECT = 0.1
+"""The hands' midpoint within this much (m) beyond an object's largest half extent from its centre: the hands are at it."""
+MAX_GRASP_HEIGHT = 1.25
+"""Highest palm target the G1 can reach, m; above it a plan is refused before any IK."""
+
+
+class SkillPhases:
+    """The phases of each template, for one scene.
+
+    Args:
+        scene: the scene (its static props are supports and obstacles).
+        config: the planner switches (face choice) and step limits.
+        keyframes: the keyframe builder the phases' postures come from.
+    """
+
+    def __init__(self, scene: SceneSpec, config: CfGenConfig, keyframes: KeyframeBuilder) -> None:
+        self.scene = scene
+        self.config = config
+        self.keyframes = keyframes
+
+    # ------------------------------------------------------------------------------------------
+    # Walks
+
+    def walk(
+        self, start: Keyframe, stance: Stance, *, name: str, carried: bool = False, hands: tuple[bool, bool] = (False, False)
+    ) -> list[Phase]:
+        """Footsteps from ``start`` to ``stance`` (one phase per step keyframe), the object carried or not."""
+        return walk_phases(
+            start,
+            self.keyframes.feet(start),
+            stance,
+            limits=self.config.step_limits,
+            carried=(carried,),
+            hand_contacts=hands,
+            name=name,
+        )
+
+    def approach(self, start: Keyframe, obj: ObjectGeometry, stance: Stance, *, name: str = "approach") -> list[Phase]:
+        """Walk to ``stance``, around the object through a waypoint when it lies on the straight path."""
+        p0 = (self.keyframes.feet(start)[0][:2] + self.keyframes.feet(start)[1][:2]) / 2
+        waypoint = self.waypoint(p0, stance.position, obj)
+        phases: list[Phase] = []
+        current = start
+        if waypoint is not None:
+            direction = stance.position - waypoint
+            phases += self.walk(current, Stance(waypoint, heading(direction)), name="waypoint")
+            current = phases[-1].end if phases else current
+        phases += self.walk(current, stance, name=name)
+        return phases
+
+    @staticmethod
+    def waypoint(start: FloatArray, goal: FloatArray, obj: ObjectGeometry) -> FloatArray | None:
+        """A point beside the object when the straight walk from ``start`` to ``goal`` would cross it."""
+        clearance = float(np.linalg.norm(obj.half_extents[:2])) + 0.30
+        d = goal - start
+        length = float(np.linalg.norm(d))
+        if length < 1e-6:
+            return None
+        u = d / length
+        c = obj.position[:2] - start
+        along = float(c @ u)
+        if along <= 0.0 or along >= length:
+            return None
+        lateral = c - along * u
+        if float(np.linalg.norm(lateral)) >= clearance:
+            return None
+        side = np.array([-u[1], u[0]])
+        sign = -1.0 if float(lateral @ side) > 0 else 1.0
+        return obj.position[:2] + sign * side * clearance
+
+    # ------------------------------------------------------------------------------------------
+    # carry-box, relocate-ball
+
+    def grasp_anchor(self, obj: ObjectGeometry, robot_xy: FloatArray, skill: str) -> HandAnchor:
+        """The grasp's anchor: faces chosen from the approach direction (or, without face choice, the -x side)."""
+        if self.config.face_choice:
+            return grasp_anchor(obj, robot_xy, skill=skill)
+        # Ablation: always approach along the object's +x axis (stand on its -x side).
+        fake_robot = obj.position[:2] - obj.axis(0) * 2.0
+        return grasp_anchor(obj, fake_robot, skill=skill)
+
+    def carry(self, start: Keyframe, obj: ObjectGeometry, goal: Goal) -> list[Phase]:
+        """carry-box, relocate-ball: approach, crouch_grasp, lift, then `transport_and_place`."""
+        skill = goal.skill
+        robot_xy = start.pelvis_position[:2]
+        anchor = self.grasp_anchor(obj, robot_xy, skill)
+        if anchor.left_palm[2] > MAX_GRASP_HEIGHT:
+            raise PlanningError(
+                f"{skill}: phase crouch_grasp: the grasp is {anchor.left_palm[2]:.2f} m high, above the {MAX_GRASP_HEIGHT} m the G1 reaches"
+            )
+        object_pose = start.object_poses[0]
+        stance_xy = clear_of_support(anchor.stance, anchor.approach, obj.position, support_under(self.scene, obj))
+        anchor = replace(anchor, stance=stance_xy)
+        phases = self.approach(start, obj, Stance(anchor.stance, anchor.yaw))
+        current = phases[-1].end if phases else start
+        stance_xy, yaw = anchor.stance, anchor.yaw
+        kf = self.keyframes
+        pre = kf.hands_keyframe(
+            current,
+            yaw,
+            anchor.offset(PRE_GRASP_CLEARANCE),
+            skill=skill,
+            phase="crouch_grasp",
+            object_pose=object_pose,
+            balanced=True,
+        )
+        grasp = kf.hands_keyframe(pre, yaw, anchor, skill=skill, phase="crouch_grasp", object_pose=object_pose, balanced=True)
+        phases += [Phase("crouch_grasp", pre, HANDS_OFF), Phase("crouch_grasp", grasp, HANDS_OFF)]
+        # Lift: the palms (and the object between them) rise to the carry height, closer to the body.
+        mid = (anchor.left_palm + anchor.right_palm) / 2
+        rel = object_pose[:3] - mid  # object centre relative to the palms' midpoint
+        lift_height = max(CARRY_PALM_HEIGHT, mid[2] + LIFT_CLEARANCE)
+        depth = half_depth(obj, anchor.approach)
+        new_mid = np.array([*(stance_xy + anchor.approach * hold_distance(lift_height, depth)), lift_height])
+        shift = new_mid - mid
+        lift_anchor = HandAnchor(
+            anchor.approach,
+            stance_xy,
+            anchor.left_palm + shift,
+            anchor.right_palm + shift,
+            anchor.left_normal,
+            anchor.right_normal,
+            anchor.face_axis,
+            # Held from here on: the hands keep their roll (a box between two palms turns with them; a ball may).
+            None if obj.kind == "ball" else kf.tangents(grasp),
+        )
+        lifted_pose = np.concatenate([object_pose[:3] + shift, object_pose[3:]])
+        lift = kf.hands_keyframe(
+            grasp, yaw, lift_anchor, skill=skill, phase="lift", object_pose=lifted_pose, upright=True, balanced=True
+        )
+        phases.append(Phase("lift", lift, HANDS_ON))
+        phases += self.transport_and_place(lift, obj, goal, lift_anchor, rel, crouch=grasp)
+        return phases
+
+    def transport_and_place(
+        self, lift: Keyframe, obj: ObjectGeometry, goal: Goal, held: HandAnchor, rel: FloatArray, crouch: Keyframe | None = None
+    ) -> list[Phase]:
+        """From holding the object (palms at ``held``), walk to the goal, put it down, let go, stand.
+
+        ``rel`` is the (3,) object centre relative to the palms' midpoint, m; ``crouch`` (the grasp
+        keyframe, when known) is a second initial guess for the place keyframe.
+        """
+        skill = goal.skill
+        yaw0 = held.yaw
+        object_pose = lift.object_poses[0]
+        obj_yaw = float(yaw_of_quat(object_pose[3:]))
+        turn = 0.0 if goal.yaw is None else float(wrap_angle(goal.yaw - obj_yaw))
+        target_xy = np.asarray(goal.position[:2], dtype=float)
+        if goal.yaw is None:
+            direction = target_xy - lift.pelvis_position[:2]
+            if np.linalg.norm(direction) > 0.3:
+                turn = float(wrap_angle(heading(direction) - yaw0))
+        yaw = yaw0 + turn
+        approach = np.array([np.cos(yaw), np.sin(yaw)])
+        R = yaw_rotation(turn)
+        # The palms relative to the object, rotated with it.
+        mid = (held.left_palm + held.right_palm) / 2
+        support = support_height(self.scene, goal)  # resolved into goal.support_top by CfGen.plan
+        centre = np.array([*target_xy, support + obj.height / 2])
+        place_mid = centre - R @ rel
+        if place_mid[2] < 0.08:
+            raise PlanningError(f"{skill}: phase crouch_place: the palms would be {place_mid[2]:.2f} m high")
+        left = place_mid + R @ (held.left_palm - mid)
+        right = place_mid + R @ (held.right_palm - mid)
+        stance_xy = place_mid[:2] - approach * hold_distance(float(place_mid[2]), half_depth(obj, held.approach))
+        support_spec = self.scene.object(goal.support) if goal.support is not None else None
+        if support_spec is not None and not support_spec.movable:
+            stance_xy = clear_of_support(stance_xy, approach, place_mid, support_spec)
+        tangents = None if held.tangents is None else held.tangents @ R.T
+        place_anchor = HandAnchor(
+            approach, stance_xy, left, right, R @ held.left_normal, R @ held.right_normal, held.face_axis, tangents
+        )
+        # Transport: walk (object carried rigidly) to the place stance.
+        phases = self.walk(lift, Stance(stance_xy, yaw), name="transport", carried=True, hands=(True, True))
+        current = phases[-1].end if phases else lift
+        placed_pose = _pose(centre, float(yaw_of_quat(object_pose[3:])) + turn)
+        alternatives = [crouch] if crouch is not None else []
+        kf = self.keyframes
+        place = kf.hands_keyframe(
+            current,
+            yaw,
+            place_anchor,
+            skill=skill,
+            phase="crouch_place",
+            object_pose=placed_pose,
+            alternatives=alternatives,
+            roll_optional=True,
+            balanced=True,
+        )
+        phases.append(Phase("crouch_place", place, HANDS_ON))
+        release = kf.release_keyframe(place, yaw, place_anchor, skill=skill, object_pose=placed_pose)
+        stand = kf.stand_keyframe(release, skill=skill, phase="recover", object_pose=placed_pose)
+        phases += [Phase("recover", release, HANDS_OFF), Phase("recover", stand, HANDS_OFF)]
+        return phases
+
+    def holding(self, robot: RobotState, obj: ObjectGeometry) -> bool:
+        """Whether the object sits between the hands, off the floor (what a replan carries on from)."""
+        p, _ = self.keyframes.hands_fk(robot.base_position, robot.base_quaternion, robot.joint_positions)
+        lifted = obj.bottom > 0.05
+        return at_object(p.mean(axis=0), obj) and lifted
+
+    def carry_from_held(self, start: Keyframe, obj: ObjectGeometry, goal: Goal) -> list[Phase]:
+        """A carry on from an object held between the palms: the squeeze re-aimed, then `transport_and_place`."""
+        kf = self.keyframes
+        yaw = float(yaw_of_quat(start.pelvis_quaternion))
+        at = kf.anchor_at_palms(start, yaw, None if obj.kind == "ball" else kf.tangents(start))
+        n = at.right_normal
+        # The palms stand on the faces now (the object stops them); aim them SQUEEZE_DEPTH further in,
+        # as the grasp did, or the replanned carry holds the object by feedforward alone.
+        left, right = at.left_palm - SQUEEZE_DEPTH * n, at.right_palm + SQUEEZE_DEPTH * n
+        held = replace(at, left_palm=left, right_palm=right)
+        rel = start.object_poses[0, :3] - (left + right) / 2
+        try:
+            regrip = kf.hands_keyframe(
+                start, yaw, held, skill=goal.skill, phase="transport", object_pose=start.object_poses[0], upright=True,
+                roll_optional=True, balanced=True,
+            )  # fmt: skip
+        except PlanningError:
+            # The squeeze cannot be re-aimed from this posture: carry on as the hands are (the
+            # executor's squeeze feedforward still presses), rather than not replanning at all.
+            return self.transport_and_place(start, obj, goal, replace(held, left_palm=left + SQUEEZE_DEPTH * n,
+                                            right_palm=right - SQUEEZE_DEPTH * n), rel)  # fmt: skip
+        return [Phase("transport", regrip, HANDS_ON), *self.transport_and_place(regrip, obj, goal, held, rel)]
+
+    def let_go(self, start: Keyframe, object_name: str) -> list[Phase]:
+        """A release before standing up when the palms are still at the object (none otherwise, or if out of reach).
+
+        A task can complete while the hands still touch the object (a replan finds the box on its
+        target mid-place); standing straight up from there drags the box along (seen in physics:
+        the task undone by its own stand-up).
+        """
+        spec = self.scene.object(object_name)
+        pose = start.object_poses[0]
+        obj = ObjectGeometry.from_pose(spec.kind, pose, np.array(spec.half_extents))
+        yaw = float(yaw_of_quat(start.pelvis_quaternion))
+        at = self.keyframes.anchor_at_palms(start, yaw)
+        if not at_object((at.left_palm + at.right_palm) / 2, obj):
+            return []
+        try:
+            return [Phase("recover", self.keyframes.release_keyframe(start, yaw, at, skill="stand", object_pose=pose), HANDS_OFF)]
+        except PlanningError:
+            return []  # stand up as the hands are: a failed release is no reason not to stand
+
+    # ------------------------------------------------------------------------------------------
+    # push-suitcase
+
+    def push(self, start: Keyframe, obj: ObjectGeometry, goal: Goal) -> list[Phase]:
+        """push-suitcase: approach, crouch_contact, align (when the goal is not ahead), push, recover."""
+        skill = goal.skill
+        kf = self.keyframes
+        anchor = push_anchor(obj, np.asarray(goal.position[:2], dtype=float), skill=skill)
+        yaw = anchor.yaw
+        object_pose = start.object_poses[0]
+        phases = self.approach(start, obj, Stance(anchor.pre_contact_stance, yaw))
+        current = phases[-1].end if phases else start
+        step_in = self.walk(current, Stance(anchor.contact_stance, yaw), name="crouch_contact")
+        phases += step_in
+        current = step_in[-1].end if step_in else current
+        normal = np.array([*anchor.direction, 0.0])
+        hands = HandAnchor(anchor.direction, anchor.contact_stance, anchor.left_palm, anchor.right_palm, normal, normal, -1)
+        pre = kf.hands_keyframe(
+            current,
+            yaw,
+            hands.offset(PRE_GRASP_CLEARANCE),
+            skill=skill,
+            phase="crouch_contact",
+            object_pose=object_pose,
+        )
+        # Push walking upright when the hands allow it: a crouched, pitched pelvis leaves the legs little reach.
+        try:
+            contact = kf.hands_keyframe(
+                pre, yaw, hands, skill=skill, phase="crouch_contact", object_pose=object_pose, upright=True
+            )
+        except PlanningError:
+            contact = kf.hands_keyframe(pre, yaw, hands, skill=skill, phase="crouch_contact", object_pose=object_pose)
+        phases += [Phase("crouch_contact", pre, HANDS_OFF), Phase("crouch_contact", contact, HANDS_ON)]
+        current = contact
+        pelvis = contact.pelvis_position[:2].copy()
+        target = np.asarray(goal.position[:2], dtype=float)
+        # Align: turn (with the suitcase) until the goal lies straight ahead of the pelvis.
+        to_goal = target - pelvis
+        ahead = float(np.linalg.norm(obj.position[:2] - pelvis))
+        if np.linalg.norm(to_goal) <= ahead:
+            raise PlanningError(f"{skill}: the goal is behind the push face; choose a goal beyond the suitcase")
+        turn = float(wrap_angle(heading(to_goal) - yaw))
+        if abs(turn) > math.radians(1):
+            align = self.walk(current, Stance(pelvis, yaw + turn), name="align", carried=True, hands=(True, True))
+            phases += align
+            current = align[-1].end if align else current
+            yaw += turn
+        distance = float(np.linalg.norm(to_goal)) - ahead
+        heading_vec = np.array([np.cos(yaw), np.sin(yaw)])
+        push = self.walk(current, Stance(pelvis + heading_vec * distance, yaw), name="push", carried=True, hands=(True, True))
+        phases += push
+        current = push[-1].end if push else current
+        final_pose = current.object_poses[0]
+        release_anchor = HandAnchor(
+            heading_vec,
+            current.pelvis_position[:2],
+            *kf.palms(current),
+            np.array([*heading_vec, 0.0]),
+            np.array([*heading_vec, 0.0]),
+            -1,
+        )
+        release = kf.hands_keyframe(
+            current,
+            yaw,
+            release_anchor.offset(0.08),
+            skill=skill,
+            phase="recover",
+            object_pose=final_pose,
+        )
+        stand = kf.stand_keyframe(release, skill=skill, phase="recover", object_pose=final_pose)
+        phases += [Phase("recover", release, HANDS_OFF), Phase("recover", stand, HANDS_OFF)]
+        return phases
+
+    # ------------------------------------------------------------------------------------------
+    # Foot skills: slide-box, kick-ball
+
+    def slide(self, start: Keyframe, obj: ObjectGeometry, goal: Goal) -> list[Phase]:
+        """slide-box: approach, then the right foot on the box, pushed on in steps of at most 0.15 m."""
+        skill = goal.skill
+        kf_builder = self.keyframes
+        target = np.asarray(goal.position[:2], dtype=float)
+        left0, _ = kf_builder.feet(start)
+        ankle_z = float(left0[2])
+        anchor = slide_anchor(obj, target, foot_height=ankle_z)
+        yaw = anchor.yaw
+        object_pose = start.object_poses[0]
+        phases = self.approach(start, obj, Stance(anchor.stance, yaw))
+        current = phases[-1].end if phases else start
+        left, _ = kf_builder.feet(current)
+        u = anchor.direction
+        side = np.array([-u[1], u[0]])
+        distance = float(u @ (target - obj.position[:2]))
+        if distance < 0.05:
+            raise PlanningError(f"{skill}: the target is not ahead of the box along a slide direction")
+        # Put the right toe on the box face, then push it in steps: right foot slides, left foot follows.
+        contact = anchor.contact_point.copy()
+        pelvis_xy = (left[:2] + contact[:2]) / 2
+        kf = kf_builder.foot_keyframe(current, pelvis_xy, yaw, contact, left, skill=skill, phase="slide", object_pose=object_pose)
+        phases.append(Phase("slide", kf, (False, False, True, True)))
+        steps = max(1, math.ceil(distance / 0.15))
+        step = distance / steps
+        box = object_pose.copy()
+        for _ in range(steps):
+            contact = contact + np.array([*(u * step), 0.0])
+            box = box.copy()
+            box[:2] += u * step
+            pelvis_xy = (left[:2] + contact[:2]) / 2
+            kf = kf_builder.foot_keyframe(kf, pelvis_xy, yaw, contact, left, skill=skill, phase="slide", object_pose=box)
+            phases.append(Phase("slide", kf, (False, False, True, True), duration_s=0.5))
+            left = np.array([*(contact[:2] + side * self.config.step_limits.stance_width - u * 0.12), ankle_z])
+            pelvis_xy = (left[:2] + contact[:2]) / 2
+            kf = kf_builder.foot_keyframe(kf, pelvis_xy, yaw, contact, left, skill=skill, phase="slide", object_pose=box)
+            phases.append(Phase("slide", kf, (False, False, True, True), duration_s=0.4))
+        return phases
+
+    def kick(self, start: Keyframe, obj: ObjectGeometry, goal: Goal) -> list[Phase]:
+        """kick-ball: approach, the strike (back swing, contact, follow-through), recover."""
+        skill = goal.skill
+        target = np.asarray(goal.position[:2], dtype=float)
+        left0, _ = self.keyframes.feet(start)
+        ankle_z = float(left0[2])
+        anchor = kick_anchor(obj, target, foot_height=ankle_z + 0.02)
+        yaw = anchor.yaw
+        u = anchor.direction
+        object_pose = start.object_poses[0]
+        phases = self.approach(start, obj, Stance(anchor.stance, yaw))
+        current = phases[-1].end if phases else start
+        left, right = self.keyframes.feet(current)
+        pelvis_xy = current.pelvis_position[:2]
+        back = right + np.array([*(-u * 0.12), 0.05])
+        strike = anchor.contact_point
+        through = strike + np.array([*(u * 0.12), 0.04])
+        object_yaw = float(yaw_of_quat(object_pose[3:]))
+        kfs = []
+        guess = current
+        for name, foot, flags, pose, dur in (
+            ("strike", back, (False, False, True, False), object_pose, 0.3),
+            ("strike", strike, (False, False, True, True), object_pose, 0.15),
+            (
+                "strike",
+                through,
+                (False, False, True, False),
+                _pose(np.array([*(obj.position[:2] + u * 0.3), obj.position[2]]), object_yaw),
+                0.1,
+            ),
+            ("recover", right, (False, False, True, True), _pose(np.array([*target, obj.position[2]]), object_yaw), 0.4),
+        ):
+            kf = self.keyframes.foot_keyframe(guess, pelvis_xy, yaw, foot, left, skill=skill, phase=name, object_pose=pose)
+            kfs.append(Phase(name, kf, flags, duration_s=dur))
+            guess = kf
+        return phases + kfs
+
+
+def at_object(point: FloatArray, obj: ObjectGeometry) -> bool:
+    """Whether ``point`` (the (3,) hands' midpoint, m) lies within `HANDS_AT_OBJECT` of the object's largest half extent."""
+    return float(np.linalg.norm(point - obj.position)) < float(np.max(obj.half_extents)) + HANDS_AT_OBJECT
+
+
+def _pose(position: FloatArray, yaw: float) -> FloatArray:
+    return np.concatenate([position, yaw_quaternion(yaw)])
+
+
+__all__: Sequence[str] = (
+    "CARRY_PALM_HEIGHT",
+    "HANDS_AT_OBJECT",
+    "LIFT_CLEARANCE",
+    "MAX_GRASP_HEIGHT",
+    "SkillPhases",
+    "at_object",
+)
