@@ -6,12 +6,12 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, EventStatus, LeafSystem, State
 
 from oc_drake.plan import Plan
+from oc_drake.planning.task_planner import TaskPlanner
 from oc_drake.replanning import PHASE_CHECK_DEVIATION, CfGenStatus, Replanner
 from oc_drake.state import ObjectStates, RobotSnapshot
 from oc_drake.systems.contact_flow_sampler import control_tick
 from oc_drake.systems.profiling import timed_callback
 from oc_drake.systems.values import expect
-from oc_drake.tasks.stages import TaskPlanner
 from oc_drake.timing import CONTROL_PERIOD_S
 
 
@@ -35,7 +35,7 @@ class CfGenSystem(LeafSystem):
     the first plan is made by an initialization event, later ones by a 50 Hz unrestricted
     update, so a new plan reaches the sampler at the next tick (no direct feedthrough).
 
-    The stage machine (`TaskPlanner.current_stage`): when the plan's last frame is reached, the
+    The stage machine (`StageMachine.current_stage`, which `TaskPlanner` extends): when the plan's last frame is reached, the
     first stage that is not complete is planned (a stage whose object is already at its target is
     skipped; a stage whose placed object was displaced is planned again). A monitor request, or a
     phase that ends with the object more than ``phase_check_deviation`` off its prediction,
