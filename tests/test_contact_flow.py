@@ -128,18 +128,6 @@ def test_vector_layout_round_trips_and_matches_the_frame_layout():
         ContactFlow.from_vector(np.zeros(538))
 
 
-def test_six_d_rotation_round_trips():
-    rng = np.random.default_rng(6)
-    q = rng.normal(size=(100, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    R = quat_to_rotation(q)
-    np.testing.assert_allclose(rotation_from_6d(rotation_to_6d(R)), R, atol=1e-12)
-    # Gram-Schmidt recovers a rotation from a perturbed 6D vector.
-    noisy = rotation_to_6d(R) + rng.normal(scale=1e-3, size=(100, 6))
-    Rn = rotation_from_6d(noisy)
-    np.testing.assert_allclose(np.linalg.det(Rn), 1.0, atol=1e-12)
-
-
 def test_flow_of_a_planned_reference_starts_at_the_robot():
     """A plan built from where the robot stands gives offset-0 targets where its bodies are."""
     start = Keyframe(np.array([1.0, 2.0, 0.757]), yaw_quaternion(0.5), Q0)

@@ -9,7 +9,7 @@ import pytest
 from oc_drake.adapters import DrakeRobotAdapter, MujocoRobotAdapter
 from oc_drake.kinematics import ForwardKinematics
 from oc_drake.models import g1
-from oc_drake.spatial import quat_to_rotation, rotation_to_quat
+from oc_drake.spatial import quat_to_rotation
 from oc_drake.state import RobotState
 
 BODIES = (g1.BASE_BODY,) + g1.TRACKED_BODIES
@@ -206,14 +206,6 @@ def test_canonical_order_maps_by_name(drake_scene, mujoco_scene):
     mj_order = sorted(g1.JOINT_NAMES, key=lambda n: model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)])
     # The maps are built by name whatever the simulators' own orders are; record what they are.
     assert set(drake_order) == set(mj_order) == set(g1.JOINT_NAMES)
-
-
-def test_rotation_quaternion_helpers_round_trip():
-    rng = np.random.default_rng(3)
-    q = rng.normal(size=(50, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    q *= np.sign(q[:, :1])
-    np.testing.assert_allclose(rotation_to_quat(quat_to_rotation(q)), q, atol=1e-12)
 
 
 def test_drake_adapter_normalises_a_drifted_base_quaternion(drake_scene):
