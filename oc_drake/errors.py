@@ -36,3 +36,7 @@ class InvalidTaskError(OcDrakeError, ValueError):
         self.path = path
         self.reason = reason
         super().__init__(f"{path}: {reason}")
+
+
+class InvalidReferenceError(OcDrakeError, ValueError):
+    """A reference was asked for something it cannot give (a bad cut, a mismatched concatenation)."""

@@ -30,48 +30,22 @@ import numpy as np
 from numpy.typing import NDArray
 from ruckig import InputParameter, Result, Ruckig, Trajectory
 
+from oc_drake.errors import InvalidReferenceError
 from oc_drake.kinematics import ForwardKinematics
 from oc_drake.models import g1
-from oc_drake.spatial import quat_multiply, quat_to_rotation
+from oc_drake.spatial import quat_multiply, quat_to_rotation, rotation_angle, slerp
 from oc_drake.timing import CONTROL_PERIOD_S
 
 FloatArray = NDArray[np.float64]
 
 
-class ReferenceError(ValueError):
-    """A reference was asked for something it cannot give (a bad cut, a mismatched concatenation)."""
-
-
-def slerp(q0: FloatArray, q1: FloatArray, alpha: FloatArray) -> FloatArray:
-    """Spherical linear interpolation of unit quaternions (w, x, y, z), shortest path.
-
-    Args:
-        q0: (4,) start.
-        q1: (4,) end.
-        alpha: (T,) path parameter in [0, 1].
-
-    Returns:
-        (T, 4) unit quaternions; the angle to ``q0`` grows linearly with ``alpha``.
-    """
-    q0 = np.asarray(q0, dtype=np.float64)
-    q1 = np.asarray(q1, dtype=np.float64)
-    alpha = np.asarray(alpha, dtype=np.float64)
-    dot = float(q0 @ q1)
-    if dot < 0.0:  # q and -q are the same rotation: take the short way round
-        q1, dot = -q1, -dot
-    if dot > 1.0 - 1e-12:
-        out = q0[None] + alpha[:, None] * (q1 - q0)[None]
-    else:
-        theta = math.acos(min(dot, 1.0))
-        s = math.sin(theta)
-        out = (np.sin((1 - alpha) * theta) / s)[:, None] * q0 + (np.sin(alpha * theta) / s)[:, None] * q1
-    return out / np.linalg.norm(out, axis=1, keepdims=True)
-
-
 def quaternion_angle(q0: FloatArray, q1: FloatArray) -> float:
-    """The rotation angle between two unit quaternions, rad, in [0, pi] (accurate near 0, unlike acos)."""
-    d = quat_multiply(np.array([q0[0], -q0[1], -q0[2], -q0[3]]), q1)
-    return 2.0 * math.atan2(float(np.linalg.norm(d[1:])), abs(float(d[0])))
+    """`oc_drake.spatial.rotation_angle` of two (4,) quaternions, as a float, rad.
+
+    Kept only for `oc_drake.tasks.stages`, which imports it from here; new code calls
+    `oc_drake.spatial.rotation_angle`.
+    """
+    return float(rotation_angle(q0, q1))
 
 
 @dataclass(frozen=True)
@@ -161,7 +135,7 @@ def _alpha_limits(start: Keyframe, end: Keyframe, limits: MotionLimits) -> tuple
     v = [np.full(3, limits.pelvis_velocity), limits.joint_velocity]
     a = [np.full(3, limits.pelvis_acceleration), limits.joint_acceleration]
     j = [np.full(3, limits.pelvis_jerk), limits.joint_jerk]
-    angle = quaternion_angle(start.pelvis_quaternion, end.pelvis_quaternion)
+    angle = float(rotation_angle(start.pelvis_quaternion, end.pelvis_quaternion))
     dist.append(np.array([angle]))
     v.append(np.array([limits.pelvis_angular_velocity]))
     a.append(np.array([limits.pelvis_angular_acceleration]))
@@ -173,7 +147,7 @@ def _alpha_limits(start: Keyframe, end: Keyframe, limits: MotionLimits) -> tuple
         a.append(np.full(d_obj.shape, limits.pelvis_acceleration))
         j.append(np.full(d_obj.shape, limits.pelvis_jerk))
         # Object rotations count like the pelvis rotation (a phase that only turns an object is timed too).
-        turn = np.array([quaternion_angle(p, q) for p, q in zip(start.object_poses[:, 3:], end.object_poses[:, 3:], strict=True)])
+        turn = rotation_angle(start.object_poses[:, 3:], end.object_poses[:, 3:])
         dist.append(turn)
         v.append(np.full(turn.shape, limits.pelvis_angular_velocity))
         a.append(np.full(turn.shape, limits.pelvis_angular_acceleration))
@@ -217,7 +191,7 @@ def time_phase(
         trajectory = Trajectory(1)
         result = _OTG.calculate(inp, trajectory)
         if result not in (Result.Working, Result.Finished):
-            raise ReferenceError(f"ruckig could not time the phase: {result}")
+            raise InvalidReferenceError(f"ruckig could not time the phase: {result}")
         duration = trajectory.duration
     if min_duration_s is not None:
         duration = max(duration, min_duration_s)
@@ -299,27 +273,27 @@ class Reference:
     def cut(self, tick: int) -> Reference:
         """The frames 0..``tick`` (inclusive): what was executed before a replan at ``tick``."""
         if not 0 <= tick < self.num_frames:
-            raise ReferenceError(f"tick: cannot cut a {self.num_frames}-frame reference at {tick}")
+            raise InvalidReferenceError(f"tick: cannot cut a {self.num_frames}-frame reference at {tick}")
         return _slice(self, slice(0, tick + 1))
 
     def tail(self, tick: int) -> Reference:
         """The frames ``tick``..T-1: the rest of the plan from ``tick``."""
         if not 0 <= tick < self.num_frames:
-            raise ReferenceError(f"tick: cannot take the tail of a {self.num_frames}-frame reference at {tick}")
+            raise InvalidReferenceError(f"tick: cannot take the tail of a {self.num_frames}-frame reference at {tick}")
         return _slice(self, slice(tick, None))
 
     def concatenate(self, other: Reference, *, atol: float = 1e-9) -> Reference:
         """``self`` then ``other``; ``other`` must start where ``self`` ends (its first frame is dropped)."""
         if other.object_names != self.object_names:
-            raise ReferenceError(f"object_names: {other.object_names} differ from {self.object_names}")
+            raise InvalidReferenceError(f"object_names: {other.object_names} differ from {self.object_names}")
         last, first = self.keyframe(self.num_frames - 1), other.keyframe(0)
         gap = max(
             float(np.abs(last.pelvis_position - first.pelvis_position).max()),
             float(np.abs(last.joint_positions - first.joint_positions).max()),
-            quaternion_angle(last.pelvis_quaternion, first.pelvis_quaternion),
+            float(rotation_angle(last.pelvis_quaternion, first.pelvis_quaternion)),
         )
         if gap > atol:
-            raise ReferenceError(f"other: starts {gap:.3g} away from where this reference ends")
+            raise InvalidReferenceError(f"other: starts {gap:.3g} away from where this reference ends")
         names = list(self.phase_names)
         remap = np.array([_index(names, n) for n in other.phase_names], dtype=np.int64)
         rest = _slice(other, slice(1, None))
@@ -425,13 +399,13 @@ def build_reference(
     """
     limits = limits or MotionLimits()
     if not phases:
-        raise ReferenceError("phases: a reference needs at least one phase")
+        raise InvalidReferenceError("phases: a reference needs at least one phase")
     m = len(object_names)
     for i, ph in enumerate(phases):
         if ph.end.object_poses.shape != (m, 7):
-            raise ReferenceError(f"phases[{i}].end.object_poses: expected shape ({m}, 7), got {ph.end.object_poses.shape}")
+            raise InvalidReferenceError(f"phases[{i}].end.object_poses: expected shape ({m}, 7), got {ph.end.object_poses.shape}")
     if start.object_poses.shape != (m, 7):
-        raise ReferenceError(f"start.object_poses: expected shape ({m}, 7), got {start.object_poses.shape}")
+        raise InvalidReferenceError(f"start.object_poses: expected shape ({m}, 7), got {start.object_poses.shape}")
     names: list[str] = []
     pp, pq, jq, cc, op, ph_idx = (
         [start.pelvis_position[None]],

@@ -5,18 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from oc_drake.errors import InvalidReferenceError
 from oc_drake.kinematics import ForwardKinematics
 from oc_drake.models import g1
 from oc_drake.reference import (
     Keyframe,
     MotionLimits,
     Phase,
-    ReferenceError,
     TimeScaling,
     build_reference,
     hold_reference,
-    quaternion_angle,
-    slerp,
     time_phase,
 )
 from oc_drake.spatial import quat_multiply, yaw_quaternion
@@ -32,28 +30,6 @@ def _kf(x=0.0, y=0.0, z=0.757, yaw=0.0, dq=0.0, objects=None):
 def _random_quat(rng):
     q = rng.normal(size=4)
     return q / np.linalg.norm(q)
-
-
-def test_slerp_is_shortest_path_with_constant_rate():
-    rng = np.random.default_rng(0)
-    alpha = np.linspace(0, 1, 21)
-    for _ in range(20):
-        q0, q1 = _random_quat(rng), _random_quat(rng)
-        path = slerp(q0, q1, alpha)
-        total = quaternion_angle(q0, q1)
-        assert total <= np.pi + 1e-12  # never the long way round
-        np.testing.assert_allclose(path, slerp(q0, -q1, alpha), atol=1e-12)  # q1 and -q1: the same path
-        angles = np.array([quaternion_angle(q0, q) for q in path])
-        np.testing.assert_allclose(angles, alpha * total, atol=1e-9)  # constant angular rate
-        steps = [quaternion_angle(a, b) for a, b in zip(path[:-1], path[1:], strict=True)]
-        np.testing.assert_allclose(steps, total / 20, atol=1e-9)
-        assert quaternion_angle(path[-1], q1) < 1e-9 and quaternion_angle(path[0], q0) < 1e-9
-
-
-def test_slerp_takes_the_short_way_for_a_yaw_of_350_degrees():
-    q0, q1 = yaw_quaternion(0.0), yaw_quaternion(np.deg2rad(350))
-    mid = slerp(q0, q1, np.array([0.5]))[0]
-    assert quaternion_angle(mid, yaw_quaternion(np.deg2rad(-5))) < 1e-9
 
 
 def _finite_differences(x: np.ndarray, dt: float):
@@ -136,7 +112,7 @@ def test_object_poses_move_with_the_plan():
     assert ref.object_poses.shape == (ref.num_frames, 1, 7)
     np.testing.assert_allclose(ref.object_poses[-1, 0], objects1[0])
     assert np.all(np.diff(ref.object_poses[:, 0, 2]) >= -1e-12)
-    with pytest.raises(ReferenceError, match="object_poses"):
+    with pytest.raises(InvalidReferenceError, match="object_poses"):
         build_reference(_kf(), [Phase("lift", _kf(objects=objects1), STAND)], object_names=("box",))
 
 
@@ -148,14 +124,14 @@ def test_concatenate_and_cut():
     assert both.phase_names == ("walk", "turn")
     assert both.stage[0] == 0 and both.stage[-1] == 1
     np.testing.assert_array_equal(both.body_positions[: first.num_frames], first.body_positions)
-    with pytest.raises(ReferenceError, match="starts"):
+    with pytest.raises(InvalidReferenceError, match="starts"):
         first.concatenate(build_reference(_kf(x=2.0), [Phase("x", _kf(), STAND)]))
     cut = both.cut(10)
     assert cut.num_frames == 11 and cut.phase_name(10) == "walk"
     tail = both.tail(10)
     assert tail.num_frames == both.num_frames - 10
     np.testing.assert_array_equal(cut.concatenate(tail).joint_positions, both.joint_positions)
-    with pytest.raises(ReferenceError, match="tick"):
+    with pytest.raises(InvalidReferenceError, match="tick"):
         both.cut(both.num_frames)
 
 
