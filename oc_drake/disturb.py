@@ -22,7 +22,7 @@ from pydrake.multibody.math import SpatialVelocity
 from pydrake.systems.framework import Context
 
 from oc_drake.models.scene import SceneSpec
-from oc_drake.spatial import quat_multiply, quat_to_rotation, yaw_of_rotation, yaw_quaternion
+from oc_drake.spatial import quat_multiply, yaw_of_quat, yaw_quaternion
 
 DISTURBANCES = ("drop", "offset")
 OFFSET_MAX_M = 0.10
@@ -57,7 +57,7 @@ def offset_pose(pose: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 def dropped_pose(pose: np.ndarray, half_height: float) -> np.ndarray:
     """``pose`` put on the floor below where it is: upright, its heading kept."""
-    yaw = float(yaw_of_rotation(quat_to_rotation(np.asarray(pose[3:], dtype=float))))
+    yaw = float(yaw_of_quat(np.asarray(pose[3:], dtype=float)))
     return np.concatenate([[pose[0], pose[1], half_height], yaw_quaternion(yaw)])
 
 

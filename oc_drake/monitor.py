@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from oc_drake.reference import Reference
-from oc_drake.spatial import quat_multiply, quat_to_rotation, yaw_of_rotation
+from oc_drake.spatial import rotation_angle, wrap_angle, yaw_of_quat
 
 FloatArray = NDArray[np.float64]
 
@@ -85,17 +85,11 @@ class MonitorConfig:
         return self
 
 
-def wrap_angle(angle: ArrayLike) -> FloatArray:
-    """(...,) angles (rad) wrapped to (-pi, pi]."""
-    a = np.asarray(angle, dtype=np.float64)
-    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
-
-
 def object_deviation(observed: ArrayLike, predicted: ArrayLike, yaw_weight: float) -> FloatArray:
     """The paper's ``d(x_obs, x_pred)``: position error plus weighted yaw error.
 
     ``d = ||p_obs - p_pred|| + yaw_weight * |wrap(yaw_obs - yaw_pred)|``, yaw being the heading
-    of the object's x axis projected on the floor (`oc_drake.spatial.yaw_of_rotation`).
+    of the object's x axis projected on the floor (`oc_drake.spatial.yaw_of_quat`).
 
     The yaw term is the plain heading difference: for a box symmetric under 90 degree turns
     a box turned by 90 degrees counts as a 90 degree error, although it looks the same. Roll
@@ -116,15 +110,9 @@ def object_deviation(observed: ArrayLike, predicted: ArrayLike, yaw_weight: floa
     if obs.shape[-1:] != (7,) or pred.shape[-1:] != (7,):
         raise ValueError(f"observed, predicted: expected (..., 7) poses, got {obs.shape} and {pred.shape}")
     position_error = np.linalg.norm(obs[..., :3] - pred[..., :3], axis=-1)
-    yaw_obs = yaw_of_rotation(quat_to_rotation(obs[..., 3:]))
-    yaw_pred = yaw_of_rotation(quat_to_rotation(pred[..., 3:]))
+    yaw_obs = yaw_of_quat(obs[..., 3:])
+    yaw_pred = yaw_of_quat(pred[..., 3:])
     return np.asarray(position_error + yaw_weight * np.abs(wrap_angle(yaw_obs - yaw_pred)), dtype=np.float64)
-
-
-def _rotation_angle(q0: FloatArray, q: FloatArray) -> FloatArray:
-    """(...,) rotation angle (rad, in [0, pi]) between (..., 4) unit quaternions ``q0`` and ``q``."""
-    d = quat_multiply(q0 * np.array([1.0, -1.0, -1.0, -1.0]), q)
-    return np.asarray(2.0 * np.arctan2(np.linalg.norm(d[..., 1:], axis=-1), np.abs(d[..., 0])), dtype=np.float64)
 
 
 def first_watched_frame(reference: Reference) -> int | None:
@@ -150,7 +138,7 @@ def _first_watched_frame(reference: Reference) -> int | None:
     poses = np.asarray(reference.object_poses, dtype=np.float64)
     if poses.shape[1]:
         shift = np.linalg.norm(poses[:, :, :3] - poses[:1, :, :3], axis=-1)  # (T, M) m
-        turn = _rotation_angle(poses[:1, :, 3:], poses[:, :, 3:])  # (T, M) rad
+        turn = rotation_angle(poses[:1, :, 3:], poses[:, :, 3:])  # (T, M) rad
         moving = ((shift > MOTION_POSITION_TOL_M) | (turn > MOTION_ROTATION_TOL_RAD)).any(axis=1)
     hits = np.flatnonzero(hands | moving)
     return int(hits[0]) if len(hits) else None

@@ -17,7 +17,6 @@ from oc_drake.monitor import (
     monitor_step,
     object_deviation,
     watched_frames,
-    wrap_angle,
 )
 from oc_drake.reference import Keyframe, Phase, TimeScaling, build_reference, hold_reference
 from oc_drake.spatial import quat_multiply, rotation_to_quat, rpy_to_rotation, yaw_quaternion
@@ -77,17 +76,6 @@ def test_pure_yaw_is_weighted_and_wraps_at_pi():
     neg = _pose(p, 0.7)
     neg[3:] *= -1
     assert object_deviation(neg, _pose(p, 0.7), 1.0) == pytest.approx(0.0, abs=1e-12)
-
-
-def test_wrap_angle_is_half_open_at_pi():
-    np.testing.assert_allclose(
-        wrap_angle([np.pi, -np.pi, 3 * np.pi, 0.5, -0.5, 2 * np.pi]), [np.pi, np.pi, np.pi, 0.5, -0.5, 0.0]
-    )
-    a = np.linspace(-20, 20, 1001)
-    w = wrap_angle(a)
-    assert np.all(w > -np.pi) and np.all(w <= np.pi)
-    np.testing.assert_allclose(np.cos(w), np.cos(a), atol=1e-12)
-    np.testing.assert_allclose(np.sin(w), np.sin(a), atol=1e-12)
 
 
 def test_roll_and_pitch_do_not_count():
