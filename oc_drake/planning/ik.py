@@ -32,7 +32,7 @@ from pydrake.solvers import SnoptSolver, SolverOptions
 from oc_drake.errors import PlanningError
 from oc_drake.models import g1
 from oc_drake.reference import Keyframe
-from oc_drake.spatial import quat_multiply, yaw_quaternion
+from oc_drake.spatial import quat_multiply, yaw_quaternion, yaw_rotation
 
 FloatArray = NDArray[np.float64]
 
@@ -287,8 +287,7 @@ class KeyframeSolver:
         program = self._program(hands, wrist)
         foot_tol, hand_tol, wrist_tol = self.tolerances
         for (heel, toe), p, yaw in zip(program.feet, (targets.left_foot, targets.right_foot), targets.foot_yaw, strict=True):
-            c, s = np.cos(yaw), np.sin(yaw)
-            R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            R = yaw_rotation(yaw)
             for constraint, point in ((heel, SOLE_POINTS[0]), (toe, SOLE_POINTS[1])):
                 world = p + R @ point
                 constraint.evaluator().set_bounds(world - foot_tol, world + foot_tol)
@@ -375,8 +374,7 @@ class KeyframeSolver:
             (g1.RIGHT_FOOT_BODY, targets.right_foot, targets.foot_yaw[1]),
         ):
             X = plant.EvalBodyPoseInWorld(ctx, plant.GetBodyByName(body))
-            c, s = np.cos(yaw), np.sin(yaw)
-            R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            R = yaw_rotation(yaw)
             for point in SOLE_POINTS:
                 worst = max(worst, float(np.linalg.norm(X.multiply(point) - (p + R @ point))))
         tilt = 0.0

@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from oc_drake.kinematics import ForwardKinematics
 from oc_drake.models import g1
-from oc_drake.spatial import axis_angle_to_rotation, quat_to_rotation
+from oc_drake.spatial import axis_angle_to_rotation, quat_to_rotation, rotation_vector
 
 FloatArray = NDArray[np.float64]
 
@@ -190,35 +190,12 @@ def _leg_fk(chain: _Chain, R_base: Columns, p_base: Vec, q_leg: list[float]) -> 
     return (px, py, pz), cols, lin + ang
 
 
-def _log(r00: float, r01: float, r02: float, r10: float, r11: float, r12: float, r20: float, r21: float, r22: float) -> Vec:
-    """The rotation vector (axis times angle in [0, pi], rad) of a rotation given by its entries."""
-    wx, wy, wz = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)
-    sin = math.sqrt(wx * wx + wy * wy + wz * wz)
-    cos = 0.5 * (r00 + r11 + r22 - 1.0)
-    angle = math.atan2(sin, cos)
-    if sin > 1e-9:
-        k = angle / sin
-        return (wx * k, wy * k, wz * k)
-    if cos > 0.0:  # near the identity: first order
-        return (wx, wy, wz)
-    # Near a half turn: (R + I) / 2 = n n^T; take its dominant column.
-    B = ((r00 + 1) / 2, r01 / 2, r02 / 2), (r10 / 2, (r11 + 1) / 2, r12 / 2), (r20 / 2, r21 / 2, (r22 + 1) / 2)
-    i = max(range(3), key=lambda m: B[m][m])
-    norm = math.sqrt(max(B[i][i], 1e-300))
-    return (B[0][i] / norm * angle, B[1][i] / norm * angle, B[2][i] / norm * angle)
-
-
-def rotation_log(R: ArrayLike) -> FloatArray:
-    """(3,) rotation vector of a (3, 3) rotation: unit axis times angle in [0, pi], rad."""
-    return np.array(_log(*np.asarray(R, dtype=np.float64).ravel().tolist()))
-
-
 def _rotation_error(target_rows: list[list[float]], cols: Columns) -> Vec:
     """``log(R_target R^T)``: the world-frame rotation vector from ``R`` (columns) to the target."""
     (t00, t01, t02), (t10, t11, t12), (t20, t21, t22) = target_rows
     (x0, x1, x2), (y0, y1, y2), (z0, z1, z2) = cols
     # (R_t R^T)[a][b] = sum_m R_t[a][m] R[b][m], and R[b][m] is column m's entry b.
-    return _log(
+    return rotation_vector(
         t00 * x0 + t01 * y0 + t02 * z0, t00 * x1 + t01 * y1 + t02 * z1, t00 * x2 + t01 * y2 + t02 * z2,
         t10 * x0 + t11 * y0 + t12 * z0, t10 * x1 + t11 * y1 + t12 * z1, t10 * x2 + t11 * y2 + t12 * z2,
         t20 * x0 + t21 * y0 + t22 * z0, t20 * x1 + t21 * y1 + t22 * z1, t20 * x2 + t21 * y2 + t22 * z2,

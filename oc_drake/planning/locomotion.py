@@ -28,13 +28,15 @@ from numpy.typing import ArrayLike, NDArray
 from oc_drake.errors import PlanningError
 from oc_drake.kinematics import sole_points_in_foot
 from oc_drake.models import g1
-from oc_drake.planning.legs import SIDES, foot_pose, rotation_log, solve_leg
+from oc_drake.planning.legs import SIDES, foot_pose, solve_leg
 from oc_drake.reference import Keyframe, Phase
 from oc_drake.spatial import (
     axis_angle_to_rotation,
     quat_conjugate,
     quat_multiply,
     quat_to_rotation,
+    rotation_log,
+    wrap_angle,
     yaw_of_rotation,
     yaw_quaternion,
     yaw_rotation,
@@ -145,14 +147,9 @@ class Footstep:
     yaw: float
 
 
-def wrap_angle(angle: float) -> float:
-    """``angle`` wrapped into [-pi, pi), rad."""
-    return (float(angle) + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def mean_yaw(a: float, b: float) -> float:
     """The heading halfway between ``a`` and ``b`` along the shorter arc, rad."""
-    return float(a) + 0.5 * wrap_angle(float(b) - float(a))
+    return float(a) + 0.5 * float(wrap_angle(float(b) - float(a)))
 
 
 def _other(side: str) -> str:
@@ -214,7 +211,7 @@ class _StepList:
         self.feet[side] = (xy, yaw)
 
     def turn(self, position: FloatArray, yaw_from: float, yaw_to: float) -> None:
-        delta = wrap_angle(yaw_to - yaw_from)
+        delta = float(wrap_angle(yaw_to - yaw_from))
         if abs(delta) < _EPS:
             return
         n = max(1, math.ceil(abs(delta) / self.limits.max_turn - 1e-9))
@@ -436,7 +433,7 @@ def walk_phases(
                 feet_p[swing] = p0 + a * (p1 - p0)
                 feet_R[swing] = R1 if k == substeps else _interpolate_rotation(R0, R1, a)
                 xy = xy0 + a * (xy1 - xy0)
-                yaw = yaw0 + a * wrap_angle(yaw1 - yaw0)
+                yaw = yaw0 + a * float(wrap_angle(yaw1 - yaw0))
                 kf = keyframe(xy, yaw, q_prev, i, what)
                 phases.append(Phase(name, kf, contacts, duration / substeps))
                 q_prev = kf.joint_positions

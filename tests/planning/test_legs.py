@@ -11,8 +11,8 @@ import pytest
 from oc_drake.kinematics import ForwardKinematics, standing_base_height
 from oc_drake.models import g1
 from oc_drake.planning import legs
-from oc_drake.planning.legs import foot_pose, rotation_log, solve_leg
-from oc_drake.spatial import quat_multiply, quat_to_rotation, yaw_quaternion
+from oc_drake.planning.legs import foot_pose, solve_leg
+from oc_drake.spatial import quat_multiply, quat_to_rotation, rotation_log, yaw_quaternion
 
 Q0 = g1.NOMINAL_POSES["knees_bent"]
 LOWER, UPPER = g1.joint_limits()
@@ -115,19 +115,6 @@ def test_analytic_jacobian_matches_finite_differences(side, generic_axes):
         J_fd[:3, i] = (p2 - p_ref) / eps
         J_fd[3:, i] = rotation_log(R2 @ R_ref.T) / eps
     np.testing.assert_allclose(J, J_fd, atol=2e-6)
-
-
-def test_rotation_log_inverts_rodrigues_up_to_a_half_turn():
-    from oc_drake.spatial import axis_angle_to_rotation
-
-    rng = np.random.default_rng(4)
-    for angle in (0.0, 1e-12, 1e-6, 0.3, 2.0, np.pi - 1e-7, np.pi):
-        axis = rng.normal(size=3)
-        axis /= np.linalg.norm(axis)
-        v = rotation_log(axis_angle_to_rotation(axis, angle))
-        assert np.linalg.norm(v) == pytest.approx(angle, abs=1e-7)
-        if angle > 1e-3:
-            assert abs(abs(float(v @ axis)) - angle) < 1e-6  # same axis (a half turn has two signs)
 
 
 def test_bad_side_and_shapes_raise_value_errors():

@@ -12,7 +12,6 @@ import pytest
 from oc_drake.errors import PlanningError
 from oc_drake.kinematics import ForwardKinematics, standing_base_height
 from oc_drake.models import g1
-from oc_drake.planning.legs import rotation_log
 from oc_drake.planning.locomotion import (
     LAND_DURATION_S,
     SWING_DURATION_S,
@@ -26,10 +25,17 @@ from oc_drake.planning.locomotion import (
     plan_footsteps,
     stance_from_feet,
     walk_phases,
-    wrap_angle,
 )
 from oc_drake.reference import Keyframe, Phase, build_reference
-from oc_drake.spatial import quat_to_rotation, rotation_to_quat, yaw_of_rotation, yaw_quaternion, yaw_rotation
+from oc_drake.spatial import (
+    quat_to_rotation,
+    rotation_log,
+    rotation_to_quat,
+    wrap_angle,
+    yaw_of_rotation,
+    yaw_quaternion,
+    yaw_rotation,
+)
 
 Q0 = g1.NOMINAL_POSES["knees_bent"]
 LIMITS = StepLimits()
