@@ -8,13 +8,13 @@ geometrically, so the layout tasks run (and are tested) with no VLM in the loop:
   heart (`heart_contour`), and the contour's heading at each (boxes line up along it).
 - `word_targets`: points along the strokes (`letter_segments`) of block letters from a small
   built-in stroke font, `FONT` (A-Z).
-- `assign_objects`: which object goes to which target, minimising the total travel (the Hungarian
-  algorithm), optionally only between matching colors (`colors_match`).
+- `assign_objects`: which object goes to which target, minimising the total travel
+  (`scipy.optimize.linear_sum_assignment`), optionally only between matching colors (`colors_match`).
 - `layout_scene`: a reproducible scene of scattered boxes to arrange.
 - `layout_plan`: the plan JSON dict in the paper's schema (what `oc_drake.tasks.plan_json.parse_plan` reads).
 
 Positions are world x, y in m; the layouts are drawn in the world frame as a top-down image shows
-it (x to the right, y up), whatever the robot's heading. Pure numpy: no simulator is imported.
+it (x to the right, y up), whatever the robot's heading. Pure numpy and scipy: no simulator is imported.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from oc_drake.models.scene import ObjectSpec, SceneSpec, scene_from_dict
 from oc_drake.tasks.task import FLOOR_HALF_EXTENT, FloatArray
@@ -518,43 +519,18 @@ def word_targets(
 # Assignment
 
 
-def _hungarian(cost: FloatArray) -> list[int]:
-    """For an (r, c) cost matrix with r <= c, the column of each row in a minimum-cost assignment (Kuhn-Munkres, O(r^2 c))."""
-    rows, cols = cost.shape
-    u = np.zeros(rows + 1)
-    v = np.zeros(cols + 1)
-    owner = np.zeros(cols + 1, dtype=int)  # owner[j]: the row (1-based) holding column j; column 0 is the free row's slot
-    way = np.zeros(cols + 1, dtype=int)
-    for i in range(1, rows + 1):
-        owner[0] = i
-        j0 = 0
-        slack = np.full(cols + 1, np.inf)
-        used = np.zeros(cols + 1, dtype=bool)
-        while True:
-            used[j0] = True
-            i0 = owner[j0]
-            free = ~used[1:]
-            reduced = cost[i0 - 1] - u[i0] - v[1:]
-            better = free & (reduced < slack[1:])
-            slack[1:][better] = reduced[better]
-            way[1:][better] = j0
-            candidates = np.where(free, slack[1:], np.inf)
-            j1 = int(np.argmin(candidates)) + 1
-            delta = candidates[j1 - 1]
-            u[owner[used]] += delta
-            v[used] -= delta
-            slack[1:][free] -= delta
-            j0 = j1
-            if owner[j0] == 0:
-                break
-        while j0:
-            j1 = way[j0]
-            owner[j0] = owner[j1]
-            j0 = j1
-    result = [0] * rows
-    for j in range(1, cols + 1):
-        if owner[j]:
-            result[owner[j] - 1] = j - 1
+def _min_cost_columns(cost: FloatArray) -> list[int] | None:
+    """For an (r, c) cost matrix with r <= c, the column of each row in a minimum-cost assignment.
+
+    Infinite entries are forbidden pairs; ``None`` when no assignment avoids them all.
+    """
+    try:
+        rows, columns = linear_sum_assignment(cost)
+    except ValueError:  # scipy: "cost matrix is infeasible"
+        return None
+    result = [0] * cost.shape[0]
+    for i, j in zip(rows.tolist(), columns.tolist(), strict=True):
+        result[i] = j
     return result
 
 
@@ -563,7 +539,7 @@ def assign_objects(
 ) -> list[tuple[str, int]]:
     """Pair movable objects with targets so that the total travel (sum of straight-line x, y distances) is least.
 
-    The assignment is exact, by the Hungarian (Kuhn-Munkres) algorithm, for any number of targets;
+    The assignment is exact (`scipy.optimize.linear_sum_assignment`) for any number of targets;
     with more objects than targets the cheapest subset of objects is used. Static props in
     ``objects`` are ignored.
 
@@ -605,13 +581,10 @@ def assign_objects(
             have = sum(1 for o in movable if o.color is not None and colors_match(o.color, c))
             if have < wanted:
                 raise ValueError(f"{wanted} targets of color {color_name(c)} but only {have} objects of that color")
-        big = (float(cost.max()) + 1.0) * (len(xy) + 1)
-        cost = np.where(allowed, cost, big)
-        columns = _hungarian(cost)
-        if not all(allowed[i, j] for i, j in enumerate(columns)):
-            raise ValueError("no assignment gives every target an object of its own color")
-    else:
-        columns = _hungarian(cost)
+        cost = np.where(allowed, cost, np.inf)
+    columns = _min_cost_columns(cost)
+    if columns is None:  # only a color makes a pair forbidden
+        raise ValueError("no assignment gives every target an object of its own color")
     return [(movable[j].name, i) for i, j in enumerate(columns)]
 
 
