@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from oc_drake import validation as check
 from oc_drake.errors import InvalidSceneError
 from oc_drake.models import g1
 from oc_drake.models.objects import (
@@ -180,40 +181,20 @@ def _joint_name(name: str) -> str:
 
 
 def _number(value: Any, where: str, *, positive: bool = False, nonnegative: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InvalidSceneError(where, f"expected a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise InvalidSceneError(where, f"must be finite, got {value!r}")
-    if positive and v <= 0:
-        raise InvalidSceneError(where, f"must be positive, got {value!r}")
-    if nonnegative and v < 0:
-        raise InvalidSceneError(where, f"must be non-negative, got {value!r}")
-    return v
+    return check.number(value, where, InvalidSceneError, positive=positive, nonnegative=nonnegative)
 
 
-def _vector(value: Any, where: str, length: int, **kwargs: bool) -> tuple[float, ...]:
-    if not isinstance(value, (list, tuple)) or len(value) != length:
-        raise InvalidSceneError(where, f"expected a list of {length} numbers, got {value!r}")
-    return tuple(_number(v, f"{where}[{i}]", **kwargs) for i, v in enumerate(value))
+def _vector(value: Any, where: str, length: int, *, positive: bool = False, nonnegative: bool = False) -> tuple[float, ...]:
+    return check.vector(value, where, length, InvalidSceneError, positive=positive, nonnegative=nonnegative)
 
 
-def _mapping(value: Any, where: str, allowed: tuple[str, ...]) -> Mapping[str, Any]:
-    if value is None:
-        return {}
-    if not isinstance(value, Mapping):
-        raise InvalidSceneError(where, f"expected a mapping, got {value!r}")
-    for key in value:
-        if key not in allowed:
-            raise InvalidSceneError(f"{where}.{key}" if where else str(key), f"unknown field (allowed: {', '.join(allowed)})")
-    return value
+def _mapping(value: Any, where: str, allowed: tuple[str, ...] | None) -> Mapping[Any, Any]:
+    return check.mapping(value, where, allowed, InvalidSceneError, optional=True)
 
 
 def _pose(value: Any, where: str) -> Pose:
     d = _mapping(value, where, ("position", "quaternion"))
-    if "position" not in d:
-        raise InvalidSceneError(f"{where}.position", "missing")
-    position = _vector(d["position"], f"{where}.position", 3)
+    position = _vector(check.required(d, "position", where, InvalidSceneError), f"{where}.position", 3)
     quaternion = _vector(d.get("quaternion", [1.0, 0.0, 0.0, 0.0]), f"{where}.quaternion", 4)
     norm = math.sqrt(sum(v * v for v in quaternion))
     if abs(norm - 1.0) > 1e-3:
@@ -225,29 +206,28 @@ def _pose(value: Any, where: str) -> Pose:
 
 def _robot(value: Any, where: str) -> RobotSpec:
     d = _mapping(value, where, ("position", "yaw", "base_height", "nominal_pose", "joint_positions"))
-    nominal = d.get("nominal_pose", g1.DEFAULT_POSE)
-    if nominal not in g1.NOMINAL_POSES:
-        raise InvalidSceneError(f"{where}.nominal_pose", f"unknown pose {nominal!r} (known: {', '.join(g1.NOMINAL_POSES)})")
-    joints = _mapping(d.get("joint_positions"), f"{where}.joint_positions", tuple(d.get("joint_positions") or ()))
+    nominal = check.choice(
+        d.get("nominal_pose", g1.DEFAULT_POSE), f"{where}.nominal_pose", tuple(g1.NOMINAL_POSES), "pose", InvalidSceneError
+    )
+    joints = _mapping(d.get("joint_positions"), f"{where}.joint_positions", None)
     lower, upper = g1.joint_limits()
     checked: dict[str, float] = {}
     for name, q in joints.items():
-        full = _joint_name(str(name))
+        field_path = check.child(f"{where}.joint_positions", name)
+        full = _joint_name(name) if isinstance(name, str) else ""
         if full not in g1.JOINT_INDEX:
-            raise InvalidSceneError(f"{where}.joint_positions.{name}", f"unknown joint name {name!r}")
-        v = _number(q, f"{where}.joint_positions.{name}")
+            raise InvalidSceneError(field_path, f"unknown joint name {check.show(name)}")
+        v = _number(q, field_path)
         i = g1.JOINT_INDEX[full]
         if not lower[i] <= v <= upper[i]:
-            raise InvalidSceneError(
-                f"{where}.joint_positions.{name}", f"{v} is outside the joint limits [{lower[i]}, {upper[i]}]"
-            )
+            raise InvalidSceneError(field_path, f"{v} is outside the joint limits [{lower[i]}, {upper[i]}]")
         checked[full] = v
     height = d.get("base_height")
     return RobotSpec(
         position=_vector(d.get("position", [0.0, 0.0]), f"{where}.position", 2),  # type: ignore[arg-type]
         yaw=_number(d.get("yaw", 0.0), f"{where}.yaw"),
         base_height=None if height is None else _number(height, f"{where}.base_height", positive=True),
-        nominal_pose=str(nominal),
+        nominal_pose=nominal,
         joint_positions=checked,
     )
 
@@ -255,14 +235,9 @@ def _robot(value: Any, where: str) -> RobotSpec:
 def _object(value: Any, where: str) -> ObjectSpec:
     d = _mapping(value, where, ("name", "kind", "size", "pose", "mass", "friction", "color"))
     for key in ("name", "kind", "size", "pose"):
-        if key not in d:
-            raise InvalidSceneError(f"{where}.{key}", "missing")
-    name = d["name"]
-    if not isinstance(name, str) or not name or not all(c.isalnum() or c in "_-" for c in name):
-        raise InvalidSceneError(f"{where}.name", f"expected a name of letters, digits, '_' or '-', got {name!r}")
-    kind = d["kind"]
-    if kind not in OBJECT_KINDS:
-        raise InvalidSceneError(f"{where}.kind", f"unknown object kind {kind!r} (known: {', '.join(OBJECT_KINDS)})")
+        check.required(d, key, where, InvalidSceneError)
+    name = check.name(d["name"], f"{where}.name", InvalidSceneError)
+    kind = check.choice(d["kind"], f"{where}.kind", OBJECT_KINDS, "object kind", InvalidSceneError)
     size = _vector(d["size"], f"{where}.size", SIZE_LENGTH[kind], positive=True)
     mass = _number(d.get("mass", 1.0), f"{where}.mass", positive=True)
     friction = d.get("friction")
@@ -287,10 +262,8 @@ def _color(value: Any, where: str) -> tuple[float, ...]:
 
 def scene_from_dict(data: Any, *, name: str = "scene") -> SceneSpec:
     """Build and validate a `SceneSpec` from plain data (as YAML gives it)."""
-    d = _mapping(data, "", ("name", "robot", "objects", "floor"))
-    objects_raw = d.get("objects") or []
-    if not isinstance(objects_raw, list):
-        raise InvalidSceneError("objects", f"expected a list, got {objects_raw!r}")
+    d = check.mapping(data, "scene", ("name", "robot", "objects", "floor"), InvalidSceneError, prefix="", optional=True)
+    objects_raw = check.sequence(d.get("objects") or [], "objects", InvalidSceneError)
     floor = _mapping(d.get("floor"), "floor", ("friction",))
     spec = SceneSpec(
         robot=_robot(d.get("robot"), "robot"),

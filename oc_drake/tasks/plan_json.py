@@ -19,14 +19,13 @@ from __future__ import annotations
 
 import json
 import math
-import numbers
-import reprlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from oc_drake import validation as check
 from oc_drake.errors import InvalidTaskError
 from oc_drake.models.scene import ObjectSpec, SceneSpec
 from oc_drake.tasks.task import (
@@ -63,11 +62,6 @@ _TARGET_KEYS = ("type", "position_xy", "yaw", "semantic_label", "matching_constr
 _DEFAULT_RADIUS = {"region": DEFAULT_REGION_RADIUS, "pose": DEFAULT_POSE_TOLERANCE}
 _SHAPE_FOR_KIND = {"box": "box", "suitcase": "suitcase", "ball": "sphere"}
 
-_REPR = reprlib.Repr()
-_REPR.maxlevel = 3
-_REPR.maxstring = 60
-_REPR.maxother = 60
-
 
 def _json_skill_for_meta_skill() -> dict[str, str]:
     inverse: dict[str, str] = {}
@@ -85,71 +79,28 @@ JSON_SKILL_FOR_META_SKILL: dict[str, str] = _json_skill_for_meta_skill()
 # Field checks
 
 
-def _show(value: Any) -> str:
-    """A short, bounded repr of ``value`` for an error message (never raises, never recurses deeply)."""
-    try:
-        return _REPR.repr(value)
-    except Exception:  # a repr that fails (an int beyond str's digit limit, a hostile __repr__)
-        return f"a {type(value).__name__}"
-
-
-def _child(where: str, key: Any) -> str:
-    """The path of ``key`` under ``where``: ``where.key``, or ``where['odd key']`` for a key that is no identifier."""
-    if isinstance(key, str) and key.isidentifier() and key.isascii():
-        return f"{where}.{key}" if where else key
-    return f"{where}[{_show(key)}]"
-
-
 def _mapping(value: Any, where: str, allowed: tuple[str, ...], what: str, *, prefix: str | None = None) -> Mapping[Any, Any]:
-    """``value`` as a mapping whose keys are all in ``allowed``; its keys' paths are ``prefix.key`` (``where`` by default)."""
-    if not isinstance(value, Mapping):
-        raise InvalidTaskError(where, f"expected {what}, got {_show(value)}")
-    for key in value:
-        if not isinstance(key, str) or key not in allowed:
-            raise InvalidTaskError(
-                _child(where if prefix is None else prefix, key), f"unknown field {_show(key)} (allowed: {', '.join(allowed)})"
-            )
-    return value
+    return check.mapping(value, where, allowed, InvalidTaskError, what=what, prefix=prefix)
 
 
 def _required(d: Mapping[Any, Any], key: str, where: str) -> Any:
-    if key not in d:
-        raise InvalidTaskError(_child(where, key), "missing")
-    return d[key]
+    return check.required(d, key, where, InvalidTaskError)
 
 
 def _string(value: Any, where: str, *, optional: bool = False) -> str | None:
-    if value is None and optional:
-        return None
-    if not isinstance(value, str):
-        raise InvalidTaskError(where, f"expected a string, got {_show(value)}")
-    return value
+    return check.string(value, where, InvalidTaskError, optional=optional)
 
 
 def _choice(value: Any, where: str, choices: tuple[str, ...], what: str) -> str:
-    if not isinstance(value, str) or value not in choices:
-        raise InvalidTaskError(where, f"unknown {what} {_show(value)} (known: {', '.join(choices)})")
-    return value
+    return check.choice(value, where, choices, what, InvalidTaskError)
 
 
 def _number(value: Any, where: str, *, positive: bool = False) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise InvalidTaskError(where, f"expected a number, got {_show(value)}")
-    try:
-        v = float(value)
-    except (ArithmeticError, TypeError, ValueError):  # an int too large for a float
-        raise InvalidTaskError(where, f"must be finite, got {_show(value)}") from None
-    if not math.isfinite(v):
-        raise InvalidTaskError(where, f"must be finite, got {_show(value)}")
-    if positive and v <= 0:
-        raise InvalidTaskError(where, f"must be positive, got {_show(value)}")
-    return v
+    return check.number(value, where, InvalidTaskError, positive=positive)
 
 
 def _position(value: Any, where: str) -> tuple[float, float]:
-    if not isinstance(value, (list, tuple)) or len(value) != 2:
-        raise InvalidTaskError(where, f"expected a list of 2 numbers [x, y], got {_show(value)}")
-    x, y = (_number(v, f"{where}[{i}]") for i, v in enumerate(value))
+    x, y = check.vector(value, where, 2, InvalidTaskError, what="a list of 2 numbers [x, y]")
     for axis, v in (("x", x), ("y", y)):
         if abs(v) > FLOOR_HALF_EXTENT:
             raise InvalidTaskError(
@@ -258,7 +209,7 @@ def _subgoal(value: Any, where: str, scene: SceneSpec) -> Stage:
     d = _mapping(value, where, _SUBGOAL_KEYS, "a subgoal object with object_id, skill and target")
     object_id = _required(d, "object_id", where)
     if not isinstance(object_id, str):
-        raise InvalidTaskError(f"{where}.object_id", f"expected an object name, got {_show(object_id)}")
+        raise InvalidTaskError(f"{where}.object_id", f"expected an object name, got {check.show(object_id)}")
     obj = _scene_object(scene, object_id)
     if obj is None:
         raise InvalidTaskError(f"{where}.object_id", f"unknown object {object_id!r} (movable objects: {_movable_names(scene)})")
@@ -299,9 +250,7 @@ def parse_plan(data: Any, scene: SceneSpec, *, name: str = "plan-file") -> Task:
     """
     d = _mapping(data, "plan", _TOP_KEYS, "a JSON object with task_type and subgoals", prefix="")
     task_type = _choice(_required(d, "task_type", ""), "task_type", TASK_TYPES, "task type")
-    subgoals = _required(d, "subgoals", "")
-    if not isinstance(subgoals, (list, tuple)):
-        raise InvalidTaskError("subgoals", f"expected a list of subgoals, got {_show(subgoals)}")
+    subgoals = check.sequence(_required(d, "subgoals", ""), "subgoals", InvalidTaskError, what="a list of subgoals")
     if not subgoals:
         raise InvalidTaskError("subgoals", "must hold at least one subgoal, got []")
     stages: list[Stage] = []

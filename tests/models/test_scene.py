@@ -79,6 +79,12 @@ BAD = [
     ("objects.0.color", [1.0, 0.0, 2.0, 1.0], "objects[0].color", "components must lie in [0, 1]"),
     ("objects.0.friction", -0.1, "objects[0].friction", "must be non-negative"),
     ("objects.0.mass", "heavy", "objects[0].mass", "expected a number, got 'heavy'"),
+    ("objects.0.mass", 10**400, "objects[0].mass", "must be finite"),  # an int too large for a float
+    ("objects.0.size", list(range(100)), "objects[0].size", "expected a list of 3 numbers, got [0, 1, 2, 3, 4, 5, ...]"),
+    ("objects.0.name", "red box", "objects[0].name", "expected a name of letters, digits, '_' or '-', got 'red box'"),
+    ("objects.0.kind", ["box"], "objects[0].kind", "unknown object kind ['box']"),
+    ("robot.joint_positions", {"left knee": 0.1}, "robot.joint_positions['left knee']", "unknown joint name 'left knee'"),
+    ("objects", {"box": 1}, "objects", "expected a list, got {'box': 1}"),
     ("robot.joint_positions", {"left_elbo": 0.1}, "robot.joint_positions.left_elbo", "unknown joint name 'left_elbo'"),
     ("robot.joint_positions", {"left_knee": 5.0}, "robot.joint_positions.left_knee", "outside the joint limits"),
     ("robot.nominal_pose", "crouch", "robot.nominal_pose", "unknown pose 'crouch'"),
@@ -105,8 +111,9 @@ def test_missing_and_malformed_files(tmp_path):
         load_scene(bad)
     top = tmp_path / "list.yaml"
     top.write_text("- 1\n- 2\n")
-    with pytest.raises(InvalidSceneError, match="expected a mapping"):
+    with pytest.raises(InvalidSceneError, match="expected a mapping") as info:
         load_scene(top)
+    assert str(info.value) == "scene: expected a mapping, got [1, 2]"
 
 
 def test_round_trips_through_plain_data(tmp_path):
