@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from oc_drake import __version__
-from oc_drake.errors import OcDrakeError
+from oc_drake.errors import OcDrakeError, UsageError
 
 
 def _positive_float(text: str) -> float:
@@ -173,14 +173,13 @@ DEMO_MAX_TIME_S = 120.0
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from oc_drake.errors import InvalidSceneError
     from oc_drake.models.scene import default_scene, load_scene
     from oc_drake.runs import new_run_dir
 
     if not args.standing:
         for flag, value in (("--scene", args.scene), ("--duration", args.duration)):
             if value is not None:
-                raise InvalidSceneError(flag, "goes with --standing (the carry demo runs a random scene: --seed N)")
+                raise UsageError(flag, "goes with --standing (the carry demo runs a random scene: --seed N)")
         from oc_drake.planning.scenarios import random_scenario
         from oc_drake.run import run_task
         from oc_drake.tasks.stages import single_skill_task
@@ -240,23 +239,22 @@ _CHAINS = ("stack-boxes", "push-stack", "carry-push", "relocate-kick", "push-rel
 
 
 def _plan(args: argparse.Namespace) -> int:
-    from oc_drake.errors import InvalidSceneError
     from oc_drake.models.scene import default_scene, load_scene
 
     if args.plan_file is not None:
         if args.task is not None or args.seed is not None:
-            raise InvalidSceneError("--plan-file", "takes its task from the file; use it with --scene only")
+            raise UsageError("--plan-file", "takes its task from the file; use it with --scene only")
         from oc_drake.tasks.plan_json import load_plan_file
 
         scene = load_scene(args.scene) if args.scene is not None else default_scene()
         return _plan_task(args, scene, load_plan_file(args.plan_file, scene))
     if args.task is None:
-        raise InvalidSceneError("--task", "give a meta-skill or a chaining task (or --plan-file)")
+        raise UsageError("--task", "give a meta-skill or a chaining task (or --plan-file)")
     if args.seed is None and args.scene is None:
-        raise InvalidSceneError("--task", "give --seed N or --scene FILE")
+        raise UsageError("--task", "give --seed N or --scene FILE")
     if args.task in _CHAINS:
         if args.scene is not None:
-            raise InvalidSceneError("--scene", f"{args.task} samples its scene from --seed; for a scene file, write a plan JSON")
+            raise UsageError("--scene", f"{args.task} samples its scene from --seed; for a scene file, write a plan JSON")
         from oc_drake.tasks.chains import chain_scenario
 
         scene, task = chain_scenario(args.task, args.seed)
@@ -267,31 +265,28 @@ def _plan(args: argparse.Namespace) -> int:
 def _plan_skill(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from oc_drake.errors import InvalidSceneError
     from oc_drake.models.scene import load_scene
     from oc_drake.planning.cfgen import SKILLS, CfGen, Goal, object_states_from_scene, robot_state_from_scene
     from oc_drake.planning.scenarios import random_scenario
 
     if args.seed is not None:
         if args.object or args.goal or args.support or args.yaw is not None:
-            raise InvalidSceneError(
-                "--seed", "samples its own object and goal; --object, --goal, --yaw and --support go with --scene"
-            )
+            raise UsageError("--seed", "samples its own object and goal; --object, --goal, --yaw and --support go with --scene")
         scene, goal = random_scenario(args.task, args.seed)
     else:
         scene = load_scene(args.scene)
         kinds = SKILLS[args.task]
         name = args.object or next((o.name for o in scene.movable_objects if o.kind in kinds), None)
         if name is None:
-            raise InvalidSceneError("--object", f"the scene has no {' or '.join(kinds)} for {args.task}")
+            raise UsageError("--object", f"the scene has no {' or '.join(kinds)} for {args.task}")
         try:
             obj = scene.object(name)
         except KeyError:
-            raise InvalidSceneError("--object", f"no object {name!r} in the scene") from None
+            raise UsageError("--object", f"no object {name!r} in the scene") from None
         if args.goal is not None:
             target = np.array(args.goal, dtype=float)
             if not np.all(np.isfinite(target)):
-                raise InvalidSceneError("--goal", f"must be finite, got {args.goal}")
+                raise UsageError("--goal", f"must be finite, got {args.goal}")
         else:
             # Default: 1 m to the left of the object as the robot sees it (2.5 m ahead for a kick).
             p = np.array(obj.pose.position[:2])
@@ -364,11 +359,10 @@ def _diagram(args: argparse.Namespace) -> int:
     import tempfile
 
     from oc_drake.diagram_svg import write_diagram
-    from oc_drake.errors import InvalidSceneError
     from oc_drake.systems.closed_loop import build_assisted_loop, build_kinematic_loop, build_policy_loop
 
     if args.out.suffix != ".svg":
-        raise InvalidSceneError("--out", f"must end in .svg, got {str(args.out)!r}")
+        raise UsageError("--out", f"must end in .svg, got {str(args.out)!r}")
     scene, task = _scenario(args)
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "log.mcap"  # the logger is part of the loop a run builds
@@ -394,9 +388,7 @@ def _run(args: argparse.Namespace) -> int:
     meshcat = None
     if args.meshcat:
         if args.executor == "kinematic":
-            from oc_drake.errors import InvalidSceneError
-
-            raise InvalidSceneError("--meshcat", "draws the plant, which the kinematic executor has none of; open replay.html")
+            raise UsageError("--meshcat", "draws the plant, which the kinematic executor has none of; open replay.html")
         from pydrake.geometry import StartMeshcat
 
         meshcat = StartMeshcat()
@@ -426,15 +418,14 @@ def _run(args: argparse.Namespace) -> int:
 def _layout(args: argparse.Namespace) -> int:
     import json
 
-    from oc_drake.errors import InvalidSceneError
     from oc_drake.models.scene import load_scene
     from oc_drake.runs import write_scene
     from oc_drake.tasks.layouts import layout_plan, layout_scene
 
     if args.kind == "word" and not args.word:
-        raise InvalidSceneError("--word", "a word layout needs --word")
+        raise UsageError("--word", "a word layout needs --word")
     if args.kind == "heart" and args.word:
-        raise InvalidSceneError("--word", "goes with the word layout")
+        raise UsageError("--word", "goes with the word layout")
     if args.scene is not None:
         scene = load_scene(args.scene)
         n = args.objects
@@ -447,7 +438,7 @@ def _layout(args: argparse.Namespace) -> int:
     try:
         plan = layout_plan(args.kind, scene, n=n, word=args.word)
     except ValueError as e:
-        raise InvalidSceneError(f"layout {args.kind}", str(e)) from None
+        raise UsageError(f"layout {args.kind}", str(e)) from None
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(plan, indent=2) + "\n")
     where = "" if args.scene is not None else f" (scene: {args.out.parent / 'scene.yaml'})"

@@ -40,3 +40,17 @@ class InvalidTaskError(OcDrakeError, ValueError):
 
 class InvalidReferenceError(OcDrakeError, ValueError):
     """A reference was asked for something it cannot give (a bad cut, a mismatched concatenation)."""
+
+
+class UsageError(OcDrakeError, ValueError):
+    """A command-line flag (or the argument of `oc_drake.run.run_task` it feeds) is wrong or misplaced.
+
+    Attributes:
+        flag: the offending flag, e.g. ``--disturb``.
+        reason: what is wrong with it.
+    """
+
+    def __init__(self, flag: str, reason: str) -> None:
+        self.flag = flag
+        self.reason = reason
+        super().__init__(f"{flag}: {reason}")

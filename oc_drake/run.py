@@ -28,7 +28,7 @@ from oc_drake.disturb import (
     offset_pose,
     set_object_pose,
 )
-from oc_drake.errors import InvalidSceneError
+from oc_drake.errors import UsageError
 from oc_drake.logs import read_run_log
 from oc_drake.models.scene import SceneSpec
 from oc_drake.planning.output import replay_from_arrays
@@ -88,13 +88,13 @@ def run_task(
         gains: the assisted executor's gains (`oc_drake.assist.AssistGains`).
     """
     if executor not in EXECUTORS:
-        raise InvalidSceneError("--executor", f"unknown executor {executor!r} (known: {', '.join(EXECUTORS)})")
+        raise UsageError("--executor", f"unknown executor {executor!r} (known: {', '.join(EXECUTORS)})")
     if executor == "policy" and (checkpoint is None or not Path(checkpoint).is_file()):
-        raise InvalidSceneError("--checkpoint", f"the policy executor needs an exported actor (.pt2), got {str(checkpoint)!r}")
+        raise UsageError("--checkpoint", f"the policy executor needs an exported actor (.pt2), got {str(checkpoint)!r}")
     if disturb is not None and disturb not in DISTURBANCES:
-        raise InvalidSceneError("--disturb", f"unknown disturbance {disturb!r} (known: {', '.join(DISTURBANCES)})")
+        raise UsageError("--disturb", f"unknown disturbance {disturb!r} (known: {', '.join(DISTURBANCES)})")
     if meshcat is not None and executor not in PHYSICAL_EXECUTORS:
-        raise InvalidSceneError(
+        raise UsageError(
             "--meshcat", f"draws the plant's scene graph, which the {executor} executor has none of; open replay.html instead"
         )
     out_dir.mkdir(parents=True, exist_ok=True)

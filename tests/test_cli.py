@@ -125,6 +125,30 @@ def test_bad_flags_exit_2():
     assert r.returncode == 2 and r.stderr.startswith("error:")
 
 
+@pytest.mark.parametrize(
+    ("argv", "flag"),
+    [
+        (["plan", "--task", "carry-box", "--out", "OUT"], "--task"),
+        (["plan", "--plan-file", "p.json", "--seed", "1", "--out", "OUT"], "--plan-file"),
+        (["layout", "word", "--out", "OUT/plan.json"], "--word"),
+        (["demo", "--duration", "3"], "--duration"),
+        (["diagram", "--out", "OUT/d.png"], "--out"),
+    ],
+)
+def test_flag_mistakes_are_usage_errors_not_scene_errors(tmp_path, capsys, argv, flag):
+    from oc_drake import cli
+    from oc_drake.errors import InvalidSceneError, UsageError
+
+    argv = [a.replace("OUT", str(tmp_path)) for a in argv]
+    args = cli.build_parser().parse_args(argv)
+    handler = {"plan": cli._plan, "layout": cli._layout, "demo": cli._demo, "diagram": cli._diagram}[args.command]
+    with pytest.raises(UsageError) as e:
+        handler(args)
+    assert e.value.flag == flag and not isinstance(e.value, InvalidSceneError)
+    assert cli.main(argv) == 2
+    assert capsys.readouterr().err == f"error: {flag}: {e.value.reason}\n"
+
+
 def test_bench_sampler_prints_one_json_object():
     r = _run("bench", "sampler", "--json", "--repeat", "1")
     assert r.returncode == 0, r.stderr

@@ -52,14 +52,14 @@ def test_a_chaining_task_runs_stage_after_stage(tmp_path):
 
 
 def test_bad_run_options_are_refused(tmp_path):
-    from oc_drake.errors import InvalidSceneError
+    from oc_drake.errors import UsageError
 
     scene, task = _task("carry-box", 0)
-    with pytest.raises(InvalidSceneError, match="--executor"):
+    with pytest.raises(UsageError, match="--executor"):
         run_task(scene, task, executor="teleport", out_dir=tmp_path, progress=False)
-    with pytest.raises(InvalidSceneError, match="--disturb"):
+    with pytest.raises(UsageError, match="--disturb"):
         run_task(scene, task, executor="kinematic", disturb="earthquake", out_dir=tmp_path, progress=False)
-    with pytest.raises(InvalidSceneError, match="--meshcat"):
+    with pytest.raises(UsageError, match="--meshcat"):
         run_task(scene, task, executor="kinematic", meshcat=object(), out_dir=tmp_path, progress=False)
 
 
@@ -124,9 +124,9 @@ def test_the_policy_executor_with_random_weights_runs_2s_in_physics(tmp_path):
     assert summary["sim_time_s"] == pytest.approx(2.0) and summary["success"] is False  # random weights: nothing is carried
     log = read_run_log(tmp_path / "run" / "log.mcap")
     assert log.action.values.shape == (101, 29) and np.any(log.action.values != 0)
-    from oc_drake.errors import InvalidSceneError
+    from oc_drake.errors import UsageError
 
-    with pytest.raises(InvalidSceneError, match="--checkpoint"):
+    with pytest.raises(UsageError, match="--checkpoint"):
         run_task(scene, task, executor="policy", checkpoint=tmp_path / "absent.pt2", out_dir=tmp_path / "r2", progress=False)
 
 
