@@ -1,4 +1,4 @@
-"""The run-log format: write with `RunLogWriter`, read back with `read_run_log`, bit-exact; /tf is foxglove.FrameTransforms."""
+"""The run-log format: write with `RunLogWriter`, read back bit-exact (by `read_run_log` and by the mcap reader); /tf is foxglove.FrameTransforms."""
 
 from __future__ import annotations
 
@@ -7,14 +7,15 @@ import json
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from scipy.spatial.transform import Rotation
 
 from oc_drake import logs
 from oc_drake.contact_flow import FLOW_SIZE
 from oc_drake.logs import FRAME_TRANSFORMS_SCHEMA, RunLogWriter, read_run_log, read_topic
 from oc_drake.models import g1
 from oc_drake.observation import body_poses_from_state
-from oc_drake.spatial import quat_to_rotation, yaw_quaternion
-from oc_drake.state import ObjectStates, RobotSnapshot, RobotState
+from oc_drake.spatial import quat_to_rotation, rotation_to_quat, yaw_quaternion
+from oc_drake.state import BodyPoses, ObjectStates, RobotSnapshot, RobotState
 
 NAMES = ("box", "chair")
 
@@ -164,6 +165,119 @@ def test_tf_is_foxglove_frame_transforms(written):
     np.testing.assert_array_equal(
         [objects_tf["transforms"][1]["translation"][a] for a in "xyz"], sent["objects"][-1].poses[1, :3]
     )
+
+
+def _scipy_quat(R: np.ndarray) -> np.ndarray:
+    """scipy's quaternion of ``R`` as (w, x, y, z) with w >= 0."""
+    q = np.roll(Rotation.from_matrix(R).as_quat(), 1)
+    return q if q[0] >= 0 else -q
+
+
+def _strict_json(data: bytes):
+    def refuse(token: str):
+        raise AssertionError(f"{token} is not JSON")
+
+    return json.loads(data, parse_constant=refuse)
+
+
+def _equal_or_null(decoded, sent) -> None:
+    """The decoded JSON values are the sent floats exactly; a non-finite float was written as null."""
+    sent = np.asarray(sent, dtype=np.float64).ravel()
+    flat = np.ravel(np.array(decoded, dtype=object))
+    assert flat.shape == sent.shape
+    finite = np.isfinite(sent)
+    assert all(v is None for v in flat[~finite])
+    np.testing.assert_array_equal(flat[finite].astype(np.float64), sent[finite])
+
+
+def _noisy_sample(rng: np.random.Generator, *, non_finite: bool):
+    """A random snapshot, objects, flow, action and deviation; ``non_finite`` puts NaN and inf in some."""
+    snap = _snapshot(rng)
+    bodies = snap.bodies
+    flow = rng.normal(size=FLOW_SIZE) * 10.0 ** rng.integers(-8, 8)
+    action = rng.normal(size=29)
+    deviation = float(rng.uniform())
+    if non_finite:
+        flow[[5, 77, 400]] = [np.nan, np.inf, -np.inf]
+        action[4] = np.nan
+        rotations = bodies.rotations.copy()
+        rotations[2, 1, 1] = np.nan
+        bodies = BodyPoses(bodies.positions, rotations)
+        deviation = np.nan
+    return RobotSnapshot(snap.state, bodies), _objects(rng), flow, action, deviation
+
+
+def test_raw_messages_decode_to_what_was_written(tmp_path):
+    """Read with the mcap reader and json alone (not `read_run_log`): every value is the input or null."""
+    rng = np.random.default_rng(3)
+    path = tmp_path / "run.mcap"
+    sent = []
+    with RunLogWriter(path) as w:
+        for k in range(30):
+            t = 0.02 * k
+            snap, objects, flow, action, deviation = _noisy_sample(rng, non_finite=k % 5 == 4)
+            w.write_robot(t, snap)
+            w.write_objects(t, objects)
+            w.write_flow(t, flow)
+            w.write_action(t, action)
+            w.write_deviation(t, deviation, bool(k % 2))
+            sent.append((t, snap, objects, flow, action, deviation, bool(k % 2)))
+    with open(path, "rb") as f:
+        raw = [(c.topic, m.log_time, m.publish_time, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
+    order = ["/robot/state", "/tf", "/objects", "/tf", "/contact_flow", "/action", "/monitor/deviation"]
+    assert [topic for topic, *_ in raw] == order * len(sent)
+    for k, (t, snap, objects, flow, action, deviation, request) in enumerate(sent):
+        tick = raw[k * len(order) : (k + 1) * len(order)]
+        for _, log_time, publish_time, _ in tick:
+            assert log_time == publish_time and abs(log_time - t * 1e9) <= 0.5
+        robot, robot_tf, objs, objs_tf, flow_m, action_m, dev_m = (_strict_json(data) for *_, data in tick)
+        s = snap.state
+        assert robot["time"] == t
+        for name in ("base_position", "base_quaternion", "base_linear_velocity", "base_angular_velocity"):
+            _equal_or_null(robot[name], getattr(s, name))
+        _equal_or_null(robot["joint_positions"], s.joint_positions)
+        _equal_or_null(robot["joint_velocities"], s.joint_velocities)
+        transforms = robot_tf["transforms"]
+        assert [tf["child_frame_id"] for tf in transforms] == [g1.BASE_BODY, *g1.TRACKED_BODIES]
+        for tf in transforms + objs_tf["transforms"]:
+            stamp = tf["timestamp"]
+            assert 0 <= stamp["nsec"] < 1_000_000_000 and stamp["sec"] * 1_000_000_000 + stamp["nsec"] == tick[0][1]
+        _equal_or_null([transforms[0]["translation"][a] for a in "xyz"], s.base_position)
+        _equal_or_null([transforms[0]["rotation"][a] for a in "wxyz"], s.base_quaternion)
+        for i, tf in enumerate(transforms[1:]):
+            _equal_or_null([tf["translation"][a] for a in "xyz"], snap.bodies.positions[i])
+            q = [tf["rotation"][a] for a in "wxyz"]
+            R = snap.bodies.rotations[i]
+            if np.all(np.isfinite(R)):
+                np.testing.assert_allclose(q, _scipy_quat(R), rtol=0, atol=1e-12)
+            else:
+                assert q == [None, None, None, None]
+        assert objs["names"] == list(NAMES)
+        _equal_or_null(objs["poses"], objects.poses)
+        assert [tf["child_frame_id"] for tf in objs_tf["transforms"]] == list(NAMES)
+        for i, tf in enumerate(objs_tf["transforms"]):
+            _equal_or_null([tf["translation"][a] for a in "xyz"], objects.poses[i, :3])
+            _equal_or_null([tf["rotation"][a] for a in "wxyz"], objects.poses[i, 3:])
+        _equal_or_null(flow_m["values"], flow)
+        _equal_or_null(action_m["values"], action)
+        assert dev_m == {"deviation": deviation if np.isfinite(deviation) else None, "replan_request": request}
+
+
+def test_tf_quaternions_are_scipys_and_rotation_to_quats():
+    """The writer's Python-float quaternions: scipy's (w >= 0) and `spatial.rotation_to_quat`'s bits, on every branch."""
+    R = Rotation.random(2000, random_state=0).as_matrix()
+    # each of Shepperd's four branches, exactly (the half turns have w = 0: their sign is free)
+    R = np.concatenate([R, np.stack([np.eye(3), np.diag([1.0, -1, -1]), np.diag([-1.0, 1, -1]), np.diag([-1.0, -1, 1])])])
+    q = np.array(logs._quaternions(R))
+    ref = np.array([_scipy_quat(m) for m in R])
+    flip = np.where(np.sum(q * ref, axis=1, keepdims=True) < 0, -1.0, 1.0)
+    np.testing.assert_allclose(q, flip * ref, rtol=0, atol=1e-12)
+    assert np.all(flip[:2000] == 1.0) and np.all(q[:, 0] >= 0)
+    np.testing.assert_array_equal(q, rotation_to_quat(R))
+    R[3, 0, 2] = np.nan  # a non-finite entry: numpy's form, NaN for that rotation only
+    q = np.array(logs._quaternions(R))
+    assert np.all(np.isnan(q[3])) and np.all(np.isfinite(np.delete(q, 3, axis=0)))
+    np.testing.assert_array_equal(q, rotation_to_quat(R))
 
 
 def test_missing_topics_give_empty_arrays(tmp_path):
