@@ -55,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
             "By default: the closed loop of `oc-drake run --task carry-box --executor assisted --seed 0` (--seed N "
             "for another random scene), headless, into runs/<timestamp>-demo/ (or --out): summary.json, log.mcap, "
             "replay.html, diagram.svg, scene.yaml. Up to 120 s of simulated time, about 2 minutes here; exit 0 once the run is "
-            "written, the task's outcome on the first line (the assisted carry does not succeed on every seed yet). With --standing: "
+            "written, the task's outcome on the first line (the assisted carry fails on some seeds, docs/closed_loop.md). With --standing: "
             "the G1 standing under PD in a scene (the embedded default, or --scene FILE) for --duration seconds."
         ),
     )

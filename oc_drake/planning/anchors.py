@@ -62,9 +62,7 @@ def body_clearance(palm_height: float) -> float:
     """Horizontal distance from the pelvis to the body's front at ``palm_height`` (m): thighs and knees low, torso high, m.
 
     A held object's near side must stay this far ahead of the pelvis: in a crouch the hip and
-    knee links reach about 0.25 m forward. Without it a deep box grasped at its middle sat 2 cm
-    inside the hips in the planned crouch (measured by signed distance), and in physics the hips
-    and elbows shoved it out of the hands.
+    knee links reach about 0.25 m forward (docs/closed_loop.md: what physics did without it).
     """
     return float(np.interp(palm_height, [0.2, 0.6, 1.0], [0.30, 0.20, 0.16]))
 
@@ -222,9 +220,9 @@ def grasp_anchor(obj: ObjectGeometry, robot_xy: FloatArray, *, skill: str) -> Ha
     lateral_axis = obj.axis(perp)
     half = float(obj.half_extents[perp])
     left_dir = lateral_axis if float(lateral_axis @ side) > 0 else -lateral_axis
-    # High on the faces: the forearms and elbows stay above the box's top (held at its middle, the
-    # elbows sat 2 cm inside it in the planned crouch, measured). The box then hangs below the
-    # palms' axis, a pendulum of about 1 Hz: in physics it swings, by up to 50 degrees (see docs).
+    # High on the faces: the forearms and elbows stay above the box's top (docs/closed_loop.md).
+    # The box then hangs below the palms' axis, a pendulum of about 1 Hz: in physics it swings,
+    # by up to 50 degrees (see docs).
     z = obj.bottom + max(0.6 * obj.height, obj.height - GRASP_BELOW_TOP)
     d = half + _palm_inset()
     left = np.array([*(obj.position[:2] + left_dir * d), z])

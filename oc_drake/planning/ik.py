@@ -78,8 +78,7 @@ class HandTarget:
         palm_tangent: (3,) unit world direction of the hand's `PALM_TANGENT` (perpendicular to
             ``palm_normal``), or ``None`` to leave the hand free to turn about the normal. Set
             while the hands hold an object: two palms squeezing a box are a hinge, so a hand
-            that turns about its normal turns the box (57 degrees between the grasp and the
-            lift keyframes of a carry before this existed, and the box tilted as much in physics).
+            that turns about its normal turns the box (docs/closed_loop.md).
     """
 
     palm_position: FloatArray
@@ -102,8 +101,7 @@ class KeyframeTargets:
         pelvis_pitch: (lo, hi) bounds, rad.
         balanced: keep the robot's centre of mass over its feet (`COM_FRONT_MARGIN`,
             `COM_BACK_MARGIN`; both feet on the ground). A kinematic plan may otherwise crouch
-            with the centre of mass 15 cm ahead of the ankles, beyond the toes (measured on
-            carry-box plans): statically it falls forward, and in physics it did.
+            with the centre of mass beyond the toes, where it falls forward (docs/closed_loop.md).
         pelvis_back: how far behind ``stance_xy``, along the heading, the pelvis may sit, m
             (0: exactly at ``stance_xy``). A squat reaching forward balances by sitting back.
     """

@@ -345,8 +345,7 @@ def walk_phases(
             solved by IK. `build_reference` interpolates the joints linearly between keyframes,
             so the stance foot (exact at every keyframe) drifts between them: up to about 3 mm
             per step with 1 (0.25 m steps), 1 mm with 2, 0.5 mm with 3; each phase is rest to
-            rest, so every extra keyframe makes the walk slower (measured: 19 s, 31 s, 41 s for
-            the 1.5 m walk of the tests).
+            rest, so every extra keyframe makes the walk slower (docs/planning.md).
 
     Returns:
         ``2 * substeps`` phases per footstep, in order (empty when the robot already stands at ``goal``).
