@@ -36,3 +36,21 @@ class InvalidTaskError(OcDrakeError, ValueError):
         self.path = path
         self.reason = reason
         super().__init__(f"{path}: {reason}")
+
+
+class InvalidReferenceError(OcDrakeError, ValueError):
+    """A reference was asked for something it cannot give (a bad cut, a mismatched concatenation)."""
+
+
+class UsageError(OcDrakeError, ValueError):
+    """A command-line flag (or the argument of `oc_drake.run.run_task` it feeds) is wrong or misplaced.
+
+    Attributes:
+        flag: the offending flag, e.g. ``--disturb``.
+        reason: what is wrong with it.
+    """
+
+    def __init__(self, flag: str, reason: str) -> None:
+        self.flag = flag
+        self.reason = reason
+        super().__init__(f"{flag}: {reason}")

@@ -32,7 +32,7 @@ from pydrake.solvers import SnoptSolver, SolverOptions
 from oc_drake.errors import PlanningError
 from oc_drake.models import g1
 from oc_drake.reference import Keyframe
-from oc_drake.spatial import quat_multiply, yaw_quaternion
+from oc_drake.spatial import quat_multiply, yaw_quaternion, yaw_rotation
 
 FloatArray = NDArray[np.float64]
 
@@ -78,8 +78,7 @@ class HandTarget:
         palm_tangent: (3,) unit world direction of the hand's `PALM_TANGENT` (perpendicular to
             ``palm_normal``), or ``None`` to leave the hand free to turn about the normal. Set
             while the hands hold an object: two palms squeezing a box are a hinge, so a hand
-            that turns about its normal turns the box (57 degrees between the grasp and the
-            lift keyframes of a carry before this existed, and the box tilted as much in physics).
+            that turns about its normal turns the box (docs/closed_loop.md).
     """
 
     palm_position: FloatArray
@@ -102,8 +101,7 @@ class KeyframeTargets:
         pelvis_pitch: (lo, hi) bounds, rad.
         balanced: keep the robot's centre of mass over its feet (`COM_FRONT_MARGIN`,
             `COM_BACK_MARGIN`; both feet on the ground). A kinematic plan may otherwise crouch
-            with the centre of mass 15 cm ahead of the ankles, beyond the toes (measured on
-            carry-box plans): statically it falls forward, and in physics it did.
+            with the centre of mass beyond the toes, where it falls forward (docs/closed_loop.md).
         pelvis_back: how far behind ``stance_xy``, along the heading, the pelvis may sit, m
             (0: exactly at ``stance_xy``). A squat reaching forward balances by sitting back.
     """
@@ -287,8 +285,7 @@ class KeyframeSolver:
         program = self._program(hands, wrist)
         foot_tol, hand_tol, wrist_tol = self.tolerances
         for (heel, toe), p, yaw in zip(program.feet, (targets.left_foot, targets.right_foot), targets.foot_yaw, strict=True):
-            c, s = np.cos(yaw), np.sin(yaw)
-            R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            R = yaw_rotation(yaw)
             for constraint, point in ((heel, SOLE_POINTS[0]), (toe, SOLE_POINTS[1])):
                 world = p + R @ point
                 constraint.evaluator().set_bounds(world - foot_tol, world + foot_tol)
@@ -375,8 +372,7 @@ class KeyframeSolver:
             (g1.RIGHT_FOOT_BODY, targets.right_foot, targets.foot_yaw[1]),
         ):
             X = plant.EvalBodyPoseInWorld(ctx, plant.GetBodyByName(body))
-            c, s = np.cos(yaw), np.sin(yaw)
-            R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            R = yaw_rotation(yaw)
             for point in SOLE_POINTS:
                 worst = max(worst, float(np.linalg.norm(X.multiply(point) - (p + R @ point))))
         tilt = 0.0
