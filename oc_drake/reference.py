@@ -39,15 +39,6 @@ from oc_drake.timing import CONTROL_PERIOD_S
 FloatArray = NDArray[np.float64]
 
 
-def quaternion_angle(q0: FloatArray, q1: FloatArray) -> float:
-    """`oc_drake.spatial.rotation_angle` of two (4,) quaternions, as a float, rad.
-
-    Kept only for `oc_drake.tasks.stages`, which imports it from here; new code calls
-    `oc_drake.spatial.rotation_angle`.
-    """
-    return float(rotation_angle(q0, q1))
-
-
 @dataclass(frozen=True)
 class MotionLimits:
     """Per-DoF limits that time a phase.
