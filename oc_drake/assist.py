@@ -63,8 +63,7 @@ class AssistGains:
     """Gains and bounds of the assisted executor.
 
     The servo is explicit, at the physics rate (5 ms): its damping must keep ``kd h / m``
-    (and ``kd h / I``) well below 2 for the body it pushes, or that body chatters (at the
-    50 Hz control rate a 40 N m s/rad damping on the pelvis spun it at 4 rad/s, measured).
+    (and ``kd h / I``) well below 2 for the body it pushes, or that body chatters.
     The pelvis alone is light (3.8 kg, 0.01 kg m^2), so:
 
     - the force acts on the pelvis (``kd_force`` 200 N s/m: 0.26 of the bound);
@@ -84,11 +83,9 @@ class AssistGains:
         kp_yaw: pelvis yaw torque per rad of yaw error, N m/rad.
         kd_yaw: per rad/s of yaw-rate error, N m s/rad.
         max_torque: bound on the norm of the whole assist torque (couple plus yaw), N m.
-        grip_safety: squeeze force over the least force friction needs to hold the object. At 3 the
-            squeeze of a 2 kg box (37 N a hand) alone asked 3.9 of the wrist yaw's 5 N m (and 2.6 of
-            the wrist pitch's 5): the wrists saturated, the box turned 39 degrees in the hands a second
-            after the lift, and 7 of 9 floor seeds of carry-box succeeded. At 2 (25 N, 2.6 N m at the
-            wrist yaw) it turned 24 degrees and all 9 succeeded (measured; 4 tilted it 51 degrees).
+        grip_safety: squeeze force over the least force friction needs to hold the object. Higher
+            squeezes saturate the 5 N m wrists and let the box turn in the hands (docs/closed_loop.md
+            has the squeezes tried and what each did).
         min_squeeze: the least squeeze per hand, N (a light object still needs a firm grip).
         kp_hold: torque the hands put on a held object per rad of its tilt about the palms' axis
             from its planned orientation, N m/rad (the robot's own joints, through the grip).
@@ -98,8 +95,8 @@ class AssistGains:
         max_hold_torque: bound on that torque, N m (about what the grip's friction can pass).
         stiffness_scale: extra joint stiffness, as a multiple of each actuator's ``kp``,
             added by the executor at the physics rate (`joint_servo_targets`). The published
-            gains give the arms a bandwidth of about 1 Hz under their own inertia: with them
-            alone the palms lagged the plan by 10 to 20 cm in a crouch (measured). No extra
+            gains give the arms a bandwidth of about 1 Hz under their own inertia, too slow to
+            follow a crouch. No extra
             damping: the actuators' own (implicit) damping stays, and explicit damping on a
             wrist's 5 g m^2 would chatter at 5 ms.
         arm_stiffness_scale: the same for the arm joints (shoulders, elbows, wrists).

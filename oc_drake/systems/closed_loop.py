@@ -136,18 +136,16 @@ def build_policy_loop(
 ASSISTED_LIMITS = MotionLimits(pelvis_acceleration=0.75, pelvis_jerk=4.0, object_velocity=0.25)
 """CF-Gen's motion limits in the assisted loop: a held object moves at 0.25 m/s at most (0.6 kinematically).
 
-At 0.6 m/s the lift outran the arms' PD (the palms lagged 15 cm, then flung the box 10 cm above
-its planned height, measured); at 0.25 m/s the box followed its planned height within 2 cm.
+Faster lifts outrun the arms' PD (docs/closed_loop.md).
 """
 
 
 PHYSICAL_MONITOR = MonitorConfig(threshold=0.25)
 """The failure monitor of the physical loops: 25 cm (m-equivalent, yaw at 0.25 m/rad) where the kinematic loop uses 15.
 
-In physics the robot lags its plan (a held box trailed its prediction by 4 to 12 cm over a
-transport, measured) and carries a box tilted in its hands. At 15 cm that lag read as a failure,
-and the replan from the held state loosened the grip and dropped the box. A box dropped from the
-hands still trips 25 cm at once (it falls about 50 cm). See docs/closed_loop.md for the runs.
+In physics the robot lags its plan and carries a box tilted in its hands, and a replan from the
+held state loosens the grip: the threshold must pass that lag, while a box dropped from the hands
+(it falls about 50 cm) still trips it at once. docs/closed_loop.md has the runs.
 """
 PHYSICAL_PHASE_CHECK_DEVIATION = 0.15
 """The phase-boundary check of the physical loops (`CfGenSystem`), m, where the kinematic loop uses 5 cm:

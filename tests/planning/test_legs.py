@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import numpy as np
 import pytest
@@ -125,23 +124,3 @@ def test_bad_side_and_shapes_raise_value_errors():
         solve_leg("left", np.zeros(3), np.array([1.0, 0, 0, 0]), p, R, Q0[:12])
     with pytest.raises(ValueError, match="side"):
         foot_pose("up", np.zeros(3), np.array([1.0, 0, 0, 0]), Q0)
-
-
-def test_time_per_solve(capsys):
-    rng = np.random.default_rng(5)
-    pelvis_p, pelvis_q = np.array([0.0, 0.0, 0.757]), np.array([1.0, 0.0, 0.0, 0.0])
-    targets = []
-    for _ in range(50):
-        q = Q0.copy()
-        q[:12] = np.clip(Q0[:12] + rng.uniform(-0.2, 0.2, 12), LOWER[:12], UPPER[:12])
-        targets.append(foot_pose("left", pelvis_p, pelvis_q, q))
-    solve_leg("left", pelvis_p, pelvis_q, *targets[0], Q0)  # warm the chain cache
-    t0 = time.perf_counter()
-    iterations = 0
-    repeats = 10
-    for _ in range(repeats):
-        for p, R in targets:
-            iterations += solve_leg("left", pelvis_p, pelvis_q, p, R, Q0).iterations
-    per_solve = (time.perf_counter() - t0) / (repeats * len(targets))
-    with capsys.disabled():
-        print(f"\nleg IK: {per_solve * 1e3:.3f} ms per solve, {iterations / (repeats * len(targets)):.1f} iterations on average")
