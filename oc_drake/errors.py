@@ -54,3 +54,21 @@ class UsageError(OcDrakeError, ValueError):
         self.flag = flag
         self.reason = reason
         super().__init__(f"{flag}: {reason}")
+
+
+class InvalidPolicyError(OcDrakeError, ValueError):
+    """A policy file is not one the policy executor runs (`oc_drake.policy.onnx_policy.load_policy`).
+
+    Attributes:
+        reason: what is wrong; for a mismatch, the expected and the found value.
+        field: the offending metadata field or graph port (``metadata.control_period_s``, ``input``), or
+            ``None`` when the file as a whole is not a policy.
+        path: the file, or ``None`` for metadata checked on its own.
+    """
+
+    def __init__(self, reason: str, *, field: str | None = None, path: str | None = None) -> None:
+        self.reason = reason
+        self.field = field
+        self.path = path
+        parts = ([repr(path)] if path is not None else []) + ([field] if field is not None else []) + [reason]
+        super().__init__(": ".join(parts))
