@@ -99,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
             "completes. Writes log.mcap (every wire, Foxglove-readable), replay.html, summary.json and scene.yaml into "
             "--out. Executors: kinematic (the plan played back, no physics), assisted (the physical plant: joint PD on the plan "
             "plus a bounded pelvis wrench, whose impulse the summary reports) and policy (the plant driven by an exported "
-            "actor, --checkpoint F.pt2)."
+            "actor, --checkpoint F.onnx: ONNX with its metadata, loaded without running code from the file)."
         ),
     )
     run.add_argument("--task", required=True, choices=list(_SKILLS + _CHAINS), help="a meta-skill or a chaining task")
@@ -107,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--executor", required=True, choices=["kinematic", "assisted", "policy"], help="what turns plans into motion"
     )
     run.add_argument("--seed", type=int, required=True, help="the random scene")
-    run.add_argument("--checkpoint", type=Path, help="the exported actor (.pt2) for --executor policy")
+    run.add_argument("--checkpoint", type=Path, help="the policy file (.onnx, export_onnx) for --executor policy")
     run.add_argument("--duration", type=_positive_float, default=900.0, help="simulated seconds at most (default 900)")
     run.add_argument("--out", type=Path, required=True, help="output folder")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -374,7 +374,7 @@ def _diagram(args: argparse.Namespace) -> int:
         else:
             from oc_drake.policy.model import random_checkpoint
 
-            loop = build_policy_loop(scene, task, checkpoint=random_checkpoint(Path(tmp) / "random.pt2"), log_path=log)
+            loop = build_policy_loop(scene, task, checkpoint=random_checkpoint(Path(tmp) / "random.onnx"), log_path=log)
         write_diagram(loop.diagram, args.out)
         if loop.logger is not None:
             loop.logger.close()

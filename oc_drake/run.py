@@ -80,7 +80,9 @@ def run_task(
         executor: ``kinematic``, ``assisted`` or ``policy``.
         out_dir: where the files go (made if missing).
         seed: the scene's seed (recorded; it also seeds ``disturb offset``).
-        checkpoint: the exported actor (``policy``).
+        checkpoint: the policy file (``policy``: ONNX, `oc_drake.policy.model.export_onnx`); one that is
+            not a policy the executor runs raises `UsageError` for ``--checkpoint`` (from the loader's
+            `InvalidPolicyError`).
         max_time_s: simulated time at most, s.
         progress: show a progress bar over simulated time.
         meshcat: a `pydrake.geometry.Meshcat` to draw the physical loop in, live (run at real time), or ``None``.
@@ -89,8 +91,17 @@ def run_task(
     """
     if executor not in EXECUTORS:
         raise UsageError("--executor", f"unknown executor {executor!r} (known: {', '.join(EXECUTORS)})")
-    if executor == "policy" and (checkpoint is None or not Path(checkpoint).is_file()):
-        raise UsageError("--checkpoint", f"the policy executor needs an exported actor (.pt2), got {str(checkpoint)!r}")
+    policy = None
+    if executor == "policy":
+        from oc_drake.errors import InvalidPolicyError
+        from oc_drake.policy.onnx_policy import load_policy
+
+        if checkpoint is None:
+            raise UsageError("--checkpoint", "the policy executor needs a policy file (.onnx, oc_drake.policy.model.export_onnx)")
+        try:
+            policy = load_policy(checkpoint)
+        except InvalidPolicyError as e:
+            raise UsageError("--checkpoint", str(e)) from e
     if disturb is not None and disturb not in DISTURBANCES:
         raise UsageError("--disturb", f"unknown disturbance {disturb!r} (known: {', '.join(DISTURBANCES)})")
     if meshcat is not None and executor not in PHYSICAL_EXECUTORS:
@@ -105,8 +116,8 @@ def run_task(
     elif executor == "assisted":
         loop = build_assisted_loop(scene, task, log_path=log_path, gains=gains, meshcat=meshcat)
     else:
-        assert checkpoint is not None
-        loop = build_policy_loop(scene, task, checkpoint=checkpoint, log_path=log_path, meshcat=meshcat)
+        assert policy is not None
+        loop = build_policy_loop(scene, task, checkpoint=policy, log_path=log_path, meshcat=meshcat)
     simulator = Simulator(loop.diagram)
     if loop.scene is not None:
         loop.scene.set_initial_state(loop.scene.plant.GetMyContextFromRoot(simulator.get_mutable_context()))

@@ -2,8 +2,8 @@
 
 Three builders, one per executor in the CF-Track slot: `build_kinematic_loop` (the plan played
 back, no physics), `build_assisted_loop` (the physical plant, joint PD on the plan plus a
-bounded pelvis wrench) and `build_policy_loop` (the plant driven by the CF-Track policy from an
-exported checkpoint). Every system runs at 50 Hz from state outputs, so no loop is algebraic.
+bounded pelvis wrench) and `build_policy_loop` (the plant driven by the CF-Track policy from a
+policy file, ONNX). Every system runs at 50 Hz from state outputs, so no loop is algebraic.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from oc_drake.models.scene import SceneSpec
 from oc_drake.monitor import MonitorConfig
 from oc_drake.planning.goals import CfGenConfig, object_states_from_scene, robot_state_from_scene
 from oc_drake.planning.task_planner import TaskPlanner
+from oc_drake.policy.onnx_policy import OnnxPolicy
 from oc_drake.reference import MotionLimits
 from oc_drake.replanning import PHASE_CHECK_DEVIATION
 from oc_drake.systems.assisted_executor import AssistedExecutor
@@ -118,7 +119,7 @@ def build_policy_loop(
     scene: SceneSpec,
     task: Task,
     *,
-    checkpoint: Path,
+    checkpoint: Path | OnnxPolicy,
     log_path: Path | None = None,
     config: CfGenConfig | None = None,
     meshcat: Meshcat | None = None,
@@ -126,7 +127,9 @@ def build_policy_loop(
 ) -> ClosedLoop:
     """The plant (robot and objects, PD actuators, 0.005 s) driven by the CF-Track policy in the closed loop.
 
-    ``monitor`` defaults to `PHYSICAL_MONITOR`.
+    ``checkpoint`` is a policy file (``.onnx``, `oc_drake.policy.model.export_onnx`) or one loaded by
+    `oc_drake.policy.onnx_policy.load_policy`; a file that is not a policy the executor runs raises
+    `InvalidPolicyError`. ``monitor`` defaults to `PHYSICAL_MONITOR`.
     """
     return _build_physical_loop(
         scene, task, "policy", checkpoint=checkpoint, log_path=log_path, config=config, meshcat=meshcat, monitor=monitor
@@ -180,7 +183,7 @@ def _build_physical_loop(  # type: ignore[no-untyped-def]
     log_path: Path | None,
     config: CfGenConfig | None,
     meshcat: Meshcat | None,
-    checkpoint: Path | None = None,
+    checkpoint: Path | OnnxPolicy | None = None,
     gains: AssistGains | None = None,
     monitor: MonitorConfig | None = None,
 ) -> ClosedLoop:

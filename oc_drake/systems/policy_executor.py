@@ -1,4 +1,4 @@
-"""`PolicyExecutor`: the CF-Track policy in the diagram, from an exported checkpoint."""
+"""`PolicyExecutor`: the CF-Track policy in the diagram, from a policy file (ONNX, run by ONNX Runtime)."""
 
 from __future__ import annotations
 
@@ -19,7 +19,8 @@ from oc_drake.observation import (
     policy_observation,
     push_history,
 )
-from oc_drake.policy.model import ExportedPolicy
+from oc_drake.policy.metadata import check_matches, executor_metadata
+from oc_drake.policy.onnx_policy import OnnxPolicy, load_policy
 from oc_drake.state import ObjectStates, RobotSnapshot
 from oc_drake.systems.profiling import timed_callback
 from oc_drake.systems.values import expect
@@ -45,15 +46,23 @@ class PolicyExecutor(LeafSystem):
     at the first update, which fills the history with its first frame. ``desired_state`` and
     ``action`` are state outputs (held between ticks, no direct feedthrough).
 
+    The policy runs in ONNX Runtime on the CPU, one thread. Its file's metadata must match
+    `oc_drake.policy.metadata.executor_metadata` (joint order, observation layout, absolute actions
+    around the nominal pose, the G1's gains, 50 Hz), or loading it raises `InvalidPolicyError`.
+
     Args:
-        checkpoint: an exported actor (``.pt2``, `oc_drake.policy.model.export_policy`).
+        checkpoint: a policy file (``.onnx``, `oc_drake.policy.model.export_onnx`), or one already loaded.
         half_extents: object name -> (3,) bounding-box half extents, m.
         active_object: the object whose state the observation carries (``None``: no object).
     """
 
-    def __init__(self, *, checkpoint: Path, half_extents: dict[str, np.ndarray], active_object: str | None) -> None:
+    def __init__(self, *, checkpoint: Path | OnnxPolicy, half_extents: dict[str, np.ndarray], active_object: str | None) -> None:
         super().__init__()
-        self._policy = ExportedPolicy(checkpoint)
+        if isinstance(checkpoint, OnnxPolicy):
+            check_matches(checkpoint.metadata, executor_metadata())
+            self._policy = checkpoint
+        else:
+            self._policy = load_policy(checkpoint)
         self._half = {k: np.asarray(v, dtype=float) for k, v in half_extents.items()}
         self._active = active_object
         self.contact_flow_input = self.DeclareVectorInputPort("contact_flow", FLOW_SIZE)

@@ -116,7 +116,7 @@ def test_meshcat_draws_the_physical_loop_live_and_keeps_the_recording(tmp_path):
 def test_the_policy_executor_with_random_weights_runs_2s_in_physics(tmp_path):
     from oc_drake.policy.model import random_checkpoint
 
-    checkpoint = random_checkpoint(tmp_path / "random.pt2")
+    checkpoint = random_checkpoint(tmp_path / "random.onnx")
     scene, task = _task("carry-box", 0)
     summary = run_task(
         scene, task, executor="policy", checkpoint=checkpoint, out_dir=tmp_path / "run", max_time_s=2.0, progress=False
@@ -124,10 +124,14 @@ def test_the_policy_executor_with_random_weights_runs_2s_in_physics(tmp_path):
     assert summary["sim_time_s"] == pytest.approx(2.0) and summary["success"] is False  # random weights: nothing is carried
     log = read_run_log(tmp_path / "run" / "log.mcap")
     assert log.action.values.shape == (101, 29) and np.any(log.action.values != 0)
-    from oc_drake.errors import UsageError
+    from oc_drake.errors import InvalidPolicyError, UsageError
 
     with pytest.raises(UsageError, match="--checkpoint"):
-        run_task(scene, task, executor="policy", checkpoint=tmp_path / "absent.pt2", out_dir=tmp_path / "r2", progress=False)
+        run_task(scene, task, executor="policy", checkpoint=tmp_path / "absent.onnx", out_dir=tmp_path / "r2", progress=False)
+    log_file = tmp_path / "run" / "log.mcap"
+    with pytest.raises(UsageError, match=r"^--checkpoint: '.*log\.mcap': not an ONNX model \(") as info:
+        run_task(scene, task, executor="policy", checkpoint=log_file, out_dir=tmp_path / "r2", progress=False)
+    assert isinstance(info.value.__cause__, InvalidPolicyError) and not (tmp_path / "r2").exists()
 
 
 @pytest.mark.slow

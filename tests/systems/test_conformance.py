@@ -146,7 +146,7 @@ def _physical(kind: str, tmp_path_factory) -> Loop:  # type: ignore[no-untyped-d
     if kind == "policy":
         from oc_drake.policy.model import random_checkpoint
 
-        checkpoint = random_checkpoint(tmp_path_factory.mktemp("policy") / "random.pt2")
+        checkpoint = random_checkpoint(tmp_path_factory.mktemp("policy") / "random.onnx")
         built = build_policy_loop(scene, task, checkpoint=checkpoint)
     else:
         built = build_assisted_loop(scene, task)

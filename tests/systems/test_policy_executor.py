@@ -1,4 +1,4 @@
-"""PolicyExecutor with a random-weight checkpoint in the physical closed loop: contract, hold, history, reset."""
+"""PolicyExecutor with a random-weight ONNX policy in the physical closed loop: contract, hold, history, reset."""
 
 from __future__ import annotations
 
@@ -9,14 +9,14 @@ from pydrake.systems.analysis import Simulator
 from oc_drake.actions import active_object_pose, joint_targets
 from oc_drake.observation import FRAME_OBS_SIZE, HISTORY, frame_observation
 from oc_drake.planning.scenarios import random_scenario
-from oc_drake.policy.model import ExportedPolicy, TransformerActor, random_checkpoint
+from oc_drake.policy.model import random_checkpoint
 from oc_drake.systems.closed_loop import build_policy_loop
 from oc_drake.tasks.stages import single_skill_task
 
 
 @pytest.fixture(scope="module")
 def loop(tmp_path_factory):
-    checkpoint = random_checkpoint(tmp_path_factory.mktemp("policy") / "random.pt2")
+    checkpoint = random_checkpoint(tmp_path_factory.mktemp("policy") / "random.onnx")
     scene, goal = random_scenario("carry-box", 1)
     built = build_policy_loop(scene, single_skill_task(goal), checkpoint=checkpoint)
     simulator = Simulator(built.diagram)
@@ -31,22 +31,25 @@ def test_port_sizes(loop):
     assert ex.desired_state_output.size() == 58 and ex.action_output.size() == 29 and ex.contact_flow_input.size() == 539
 
 
-def test_the_exported_policy_matches_the_module(tmp_path):
-    import torch
+def test_the_executor_runs_the_file_in_onnxruntime_and_refuses_a_mismatched_one(loop, tmp_path):
+    # Export against torch and every bad file: tests/policy/test_policy_file.py.
+    import dataclasses
 
-    torch.manual_seed(3)
-    model = TransformerActor()
-    from oc_drake.policy.model import export_policy
+    from oc_drake.errors import InvalidPolicyError
+    from oc_drake.policy.metadata import executor_metadata
+    from oc_drake.policy.onnx_policy import OnnxPolicy, load_policy
 
-    export_policy(model, tmp_path / "p.pt2")
-    obs = np.random.default_rng(0).normal(size=(2, 1229))
-    with torch.inference_mode():
-        expected = model(torch.as_tensor(obs, dtype=torch.float32)).double().numpy()
-    policy = ExportedPolicy(tmp_path / "p.pt2")
-    np.testing.assert_allclose(policy(obs), expected, atol=1e-5)
-    np.testing.assert_allclose(policy(obs[0]), expected[0], atol=1e-5)  # one env, no batch axis
-    with pytest.raises(FileNotFoundError, match="checkpoint"):
-        ExportedPolicy(tmp_path / "absent.pt2")
+    built, _, checkpoint = loop
+    assert isinstance(built.executor._policy, OnnxPolicy) and built.executor._policy.path == checkpoint
+    scene, goal = random_scenario("carry-box", 1)
+    residual = dataclasses.replace(executor_metadata(), action_mode="residual")
+    policy = load_policy(checkpoint)
+    with pytest.raises(InvalidPolicyError, match=r"^metadata\.action_mode: expected 'absolute', found 'residual'$"):
+        build_policy_loop(
+            scene, single_skill_task(goal), checkpoint=OnnxPolicy(session=policy._session, metadata=residual, path=checkpoint)
+        )
+    with pytest.raises(InvalidPolicyError, match="absent.onnx': no such file"):
+        build_policy_loop(scene, single_skill_task(goal), checkpoint=tmp_path / "absent.onnx")
 
 
 def test_runs_2s_holds_at_50hz_shifts_history_and_resets_exactly(loop):
