@@ -26,6 +26,7 @@ PURE = (
     "oc_drake.monitor",
     "oc_drake.observation",
     "oc_drake.plan",
+    "oc_drake.policy.metadata",
     "oc_drake.planning.anchors",
     "oc_drake.planning.goals",
     "oc_drake.planning.legs",
