@@ -18,6 +18,12 @@ integer nanoseconds of simulation time (``round(t * 1e9)``). The topics:
 
 Floats are written with Python's shortest round-trip ``repr``, so they read back bit-exact;
 a non-finite value is written as ``null`` (strict JSON has no NaN) and reads back as NaN.
+
+The readers go through the file from its start, so a log that ends early (its run killed before
+`RunLogWriter.close`, a copy cut short) still reads: up to the last complete chunk before the cut
+(the writer keeps about 1 MB of messages in memory before it writes them as one chunk), with
+``truncated`` set on the `RunLog` and a `TruncatedLogWarning`. A file that does not start as an
+MCAP file, or one damaged before its end, raises `InvalidRunLogError`.
 """
 
 from __future__ import annotations
@@ -26,18 +32,22 @@ import json
 import math
 import os
 import struct
+import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from types import TracebackType
 from typing import IO, Any
 
 import numpy as np
+import zstandard
 from mcap.exceptions import McapError
-from mcap.reader import make_reader
+from mcap.records import Channel, Message
+from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 from numpy.typing import ArrayLike, NDArray
 
 from oc_drake.contact_flow import FLOW_SIZE
+from oc_drake.errors import OcDrakeError
 from oc_drake.models import g1
 from oc_drake.spatial import rotation_to_quat
 from oc_drake.state import ObjectStates, RobotSnapshot
@@ -260,6 +270,24 @@ def _transform(ns: int, child: str, p: list[float], q: list[float]) -> dict[str,
     }
 
 
+class InvalidRunLogError(OcDrakeError, ValueError):
+    """A file that `read_run_log` or `read_topic` cannot read as a run log; the one-line message names the file.
+
+    Attributes:
+        path: the file.
+        reason: what is wrong with it.
+    """
+
+    def __init__(self, path: str, reason: str) -> None:
+        self.path = path
+        self.reason = " ".join(reason.split())
+        super().__init__(f"{path}: {self.reason}")
+
+
+class TruncatedLogWarning(UserWarning):
+    """`read_run_log` or `read_topic` read a log that ends before its MCAP footer, up to where it ends."""
+
+
 class RunLogWriter:
     """Writes a run log (see the module docstring for the topics); a context manager that closes it.
 
@@ -452,6 +480,9 @@ class RunLog:
         action: ``/action`` (values (N, 29)).
         deviation: ``/monitor/deviation``.
         events: ``/events`` as (time s, tick, text).
+        truncated: whether the file ends before its MCAP footer (a run killed before its log was
+            closed, a copy cut short); the arrays then hold the messages of every complete chunk
+            before the cut.
     """
 
     path: str
@@ -461,6 +492,7 @@ class RunLog:
     action: VectorLog
     deviation: DeviationLog
     events: tuple[tuple[float, int, str], ...]
+    truncated: bool = False
 
 
 def _stack(rows: Sequence[Any], trailing: tuple[int, ...]) -> FloatArray:
@@ -474,53 +506,127 @@ def _stack(rows: Sequence[Any], trailing: tuple[int, ...]) -> FloatArray:
     return a
 
 
-def _messages(path: str) -> Iterator[tuple[str, int, dict[str, Any]]]:
+_MAGIC = b"\x89MCAP0\r\n"
+"""The eight bytes an MCAP file starts (and ends) with."""
+_PARSE_ERRORS = (McapError, struct.error, ValueError, EOFError, RuntimeError, zstandard.ZstdError)
+"""What the mcap stream reader raises on bytes it cannot parse (a cut record, a chunk that fails its CRC)."""
+
+
+@dataclass
+class _Reading:
+    """Where a read of a log stopped: ``truncated`` when the file ends before its footer, and how."""
+
+    truncated: bool = False
+    reason: str = ""
+
+
+def _messages(path: str, reading: _Reading) -> Iterator[tuple[str, int, dict[str, Any]]]:
+    """The run-log messages of ``path`` in file order, as (topic, log time ns, decoded message).
+
+    The file is read as a stream: a parse error at its end (a cut) ends the messages and marks
+    ``reading`` truncated; one before its end means the file is damaged (`InvalidRunLogError`).
+    """
     with open(path, "rb") as f:
-        reader = make_reader(f)
-        for _, channel, message in reader.iter_messages(log_time_order=False):
-            if channel.topic not in TOPICS:
-                continue
-            if channel.message_encoding != "json":
-                raise ValueError(f"topic {channel.topic} has message encoding {channel.message_encoding!r}, not 'json'")
-            yield channel.topic, message.log_time, json.loads(message.data)
+        size = os.fstat(f.fileno()).st_size
+        head = f.read(len(_MAGIC))
+        if head != _MAGIC:
+            what = "an empty file" if not head else f"not an MCAP file (it starts with {head!r}, not the MCAP magic)"
+            raise InvalidRunLogError(path, f"{what}, not a readable MCAP run log")
+        f.seek(0)
+        records = StreamReader(f, validate_crcs=True).records
+        channels: dict[int, Channel] = {}
+        while True:
+            try:
+                record = next(records, None)
+            except _PARSE_ERRORS as e:
+                where = f.tell()
+                name = "struct.error" if isinstance(e, struct.error) else type(e).__name__
+                why = f"{name}: {e}" if str(e) else name
+                if where < size:
+                    raise InvalidRunLogError(
+                        path, f"damaged at byte {where} of {size} ({why}), not a readable MCAP run log"
+                    ) from e
+                reading.truncated = True
+                reading.reason = f"the file ends at byte {size}, before its MCAP footer ({why})"
+                return
+            if record is None:
+                return
+            if isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Message):
+                channel = channels.get(record.channel_id)
+                if channel is None:
+                    raise InvalidRunLogError(path, f"a message on channel {record.channel_id}, which no channel record declares")
+                if channel.topic not in TOPICS:
+                    continue
+                if channel.message_encoding != "json":
+                    raise InvalidRunLogError(
+                        path, f"topic {channel.topic} has message encoding {channel.message_encoding!r}, not 'json'"
+                    )
+                yield channel.topic, record.log_time, json.loads(record.data)
+
+
+def _warn_truncated(path: str, reading: _Reading, messages: Sequence[tuple[int, Any]]) -> None:
+    last = f"up to t = {max(ns for ns, _ in messages) / 1e9:.3f} s" if messages else "no message"
+    warnings.warn(
+        f"{path}: truncated run log, read {len(messages)} messages ({last}): {reading.reason}", TruncatedLogWarning, stacklevel=3
+    )
 
 
 def read_topic(path: str | os.PathLike[str], topic: str) -> list[tuple[int, dict[str, Any]]]:
     """The decoded messages of ``topic`` in the run log at ``path``, as (log time ns, message), in file order.
 
+    A truncated log (see the module docstring) gives its messages up to the cut and a `TruncatedLogWarning`.
+
     Raises:
-        ValueError: ``path`` is not a run log (the message names it), or ``topic`` is not one of `TOPICS`.
+        ValueError: ``topic`` is not one of `TOPICS`.
+        InvalidRunLogError: ``path`` is not a run log (the message names it).
     """
     if topic not in TOPICS:
         raise ValueError(f"unknown topic {topic!r} (topics: {', '.join(TOPICS)})")
     p = os.fspath(path)
+    reading = _Reading()
     try:
-        return [(ns, m) for name, ns, m in _messages(p) if name == topic]
-    except (McapError, struct.error, EOFError, ValueError, KeyError, UnicodeDecodeError) as e:
-        raise ValueError(f"{p} is not a readable MCAP run log: {e}") from e
+        messages = [(ns, m) for name, ns, m in _messages(p, reading) if name == topic]
+    except InvalidRunLogError:
+        raise
+    except ValueError as e:  # a message that is not JSON
+        raise InvalidRunLogError(p, f"not a readable MCAP run log: {e}") from e
+    if reading.truncated:
+        _warn_truncated(p, reading, messages)
+    return messages
 
 
 def read_run_log(path: str | os.PathLike[str]) -> RunLog:
     """Read the run log at ``path`` into arrays; a topic without messages gives empty arrays of the right shape.
 
+    A truncated log (see the module docstring) reads up to the cut: `RunLog.truncated` is set and a
+    `TruncatedLogWarning` says where the file ends and how far the messages go.
+
     Raises:
-        ValueError: ``path`` is not an MCAP run log (the message names it).
+        InvalidRunLogError: ``path`` is not an MCAP run log, or one damaged before its end (the message names it).
     """
     p = os.fspath(path)
+    reading = _Reading()
     by_topic: dict[str, list[tuple[int, dict[str, Any]]]] = {t: [] for t in TOPICS}
     try:
-        for topic, ns, message in _messages(p):
+        for topic, ns, message in _messages(p, reading):
             by_topic[topic].append((ns, message))
-        return _decode(p, by_topic)
-    except (McapError, struct.error, EOFError, ValueError, KeyError, TypeError, UnicodeDecodeError) as e:
-        raise ValueError(f"{p} is not a readable MCAP run log: {e}") from e
+        log = _decode(p, by_topic, reading.truncated)
+    except InvalidRunLogError:
+        raise
+    except (ValueError, KeyError, TypeError) as e:
+        raise InvalidRunLogError(p, f"not a readable MCAP run log: {e}") from e
+    if reading.truncated:
+        _warn_truncated(p, reading, [m for messages in by_topic.values() for m in messages])
+    return log
 
 
 def _times(messages: list[tuple[int, dict[str, Any]]]) -> FloatArray:
     return np.array([ns / 1e9 for ns, _ in messages], dtype=np.float64)
 
 
-def _decode(path: str, by_topic: dict[str, list[tuple[int, dict[str, Any]]]]) -> RunLog:
+def _decode(path: str, by_topic: dict[str, list[tuple[int, dict[str, Any]]]], truncated: bool) -> RunLog:
     robot = by_topic[ROBOT_TOPIC]
     fields = (
         ("base_position", (3,)),
@@ -558,6 +664,7 @@ def _decode(path: str, by_topic: dict[str, list[tuple[int, dict[str, Any]]]]) ->
         action=vectors(ACTION_TOPIC, g1.NUM_JOINTS),
         deviation=deviation_log,
         events=events,
+        truncated=truncated,
     )
 
 
@@ -573,10 +680,12 @@ __all__ = [
     "TOPICS",
     "WORLD_FRAME",
     "DeviationLog",
+    "InvalidRunLogError",
     "ObjectsLog",
     "RobotLog",
     "RunLog",
     "RunLogWriter",
+    "TruncatedLogWarning",
     "VectorLog",
     "log_time_ns",
     "read_run_log",

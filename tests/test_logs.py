@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -11,7 +12,15 @@ from scipy.spatial.transform import Rotation
 
 from oc_drake import logs
 from oc_drake.contact_flow import FLOW_SIZE
-from oc_drake.logs import FRAME_TRANSFORMS_SCHEMA, RunLogWriter, read_run_log, read_topic
+from oc_drake.errors import OcDrakeError
+from oc_drake.logs import (
+    FRAME_TRANSFORMS_SCHEMA,
+    InvalidRunLogError,
+    RunLogWriter,
+    TruncatedLogWarning,
+    read_run_log,
+    read_topic,
+)
 from oc_drake.models import g1
 from oc_drake.observation import body_poses_from_state
 from oc_drake.spatial import quat_to_rotation, rotation_to_quat, yaw_quaternion
@@ -318,14 +327,76 @@ def test_objects_with_no_objects(tmp_path):
     assert read_topic(path, "/tf") == []
 
 
-def test_a_file_that_is_not_a_log_raises_value_error(tmp_path):
-    for name, data in (("text.mcap", b"hello, this is not an MCAP file\n" * 10), ("empty.mcap", b"")):
+def test_a_file_that_is_not_a_log_raises_one_line_invalid_run_log_error(tmp_path):
+    for name, data in (("text.mcap", b"hello, this is not an MCAP file\n" * 10), ("empty.mcap", b""), ("short.mcap", b"\x89MC")):
         path = tmp_path / name
         path.write_bytes(data)
-        with pytest.raises(ValueError, match=name):
-            read_run_log(path)
-        with pytest.raises(ValueError, match=name):
-            read_topic(path, "/events")
+        for read in (read_run_log, lambda p: read_topic(p, "/events")):
+            with pytest.raises(InvalidRunLogError, match=name) as caught:
+                read(path)
+            assert isinstance(caught.value, OcDrakeError) and isinstance(caught.value, ValueError)
+            assert "\n" not in str(caught.value) and caught.value.path == str(path)
+
+
+def test_a_complete_log_is_not_truncated_and_warns_nothing(written):
+    path, _, _ = written
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert not read_run_log(path).truncated
+        read_topic(path, "/events")
+
+
+@pytest.fixture(scope="module")
+def chunked(tmp_path_factory):
+    """A log of 200 ticks (robot first in each), several MCAP chunks, with its chunk index as mcap's reader gives it."""
+    path = tmp_path_factory.mktemp("chunked") / "run.mcap"
+    rng = np.random.default_rng(3)
+    with RunLogWriter(path) as w:
+        for k in range(200):
+            t = 0.02 * k
+            w.write_robot(t, _snapshot(rng))
+            w.write_objects(t, _objects(rng))
+            w.write_flow(t, rng.normal(size=FLOW_SIZE))
+            w.write_action(t, rng.normal(size=29))
+            w.write_deviation(t, float(rng.uniform()), False)
+    with open(path, "rb") as f:
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert len(chunks) >= 3
+    return path, chunks
+
+
+def test_a_log_cut_at_a_chunk_boundary_reads_the_complete_chunks_before_it(chunked, tmp_path):
+    """The reference is mcap's chunk index: a cut at a chunk's end keeps it, one byte earlier loses it."""
+    path, chunks = chunked
+    data = path.read_bytes()
+    full = read_run_log(path)
+    ends = [c.chunk_start_offset + c.chunk_length for c in chunks]
+    robot_ns = np.round(full.robot.time * 1e9)
+    for k, end in enumerate(ends):
+        for cut, last_complete in ((end - 1, k - 1), (end, k), (end + 1, k)):
+            part = tmp_path / f"cut-{cut}.mcap"
+            part.write_bytes(data[:cut])
+            with pytest.warns(TruncatedLogWarning, match=f"{part.name}: truncated run log"):
+                log = read_run_log(part)
+            assert log.truncated
+            # Robot is the first message of a tick: a tick's robot message is in a complete chunk
+            # exactly when the tick is no later than the last message of the last complete chunk.
+            expected = int(np.sum(robot_ns <= chunks[last_complete].message_end_time)) if last_complete >= 0 else 0
+            assert len(log.robot.time) == expected, (cut, k)
+            np.testing.assert_array_equal(log.robot.joint_velocities, full.robot.joint_velocities[:expected])
+            with pytest.warns(TruncatedLogWarning):
+                assert len(read_topic(part, "/robot/state")) == expected
+
+
+def test_a_log_damaged_before_its_end_raises(chunked, tmp_path):
+    path, chunks = chunked
+    data = bytearray(path.read_bytes())
+    middle = chunks[0].chunk_start_offset + chunks[0].chunk_length // 2
+    data[middle] ^= 0xFF
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    with pytest.raises(InvalidRunLogError, match=r"damaged\.mcap: damaged at byte \d+ of \d+"):
+        read_run_log(damaged)
 
 
 def test_writer_rejects_bad_input(tmp_path):
