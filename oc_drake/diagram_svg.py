@@ -11,11 +11,18 @@ The layout: feedback edges are found by a depth-first search and left out of the
 still drawn, routed below the boxes); every system sits in the column given by the longest forward path
 that reaches it; systems within a column are ordered by the mean row of their neighbours in the
 columns beside it, a cheap way to cut crossings.
+
+Both files are the same bytes from one process to the next for the same diagram. Drake names a system
+left unnamed after its address (``drake/systems/Multiplexer@000055e97e5cdcb0``): :func:`diagram_graph`
+calls it by its class instead (``Multiplexer``, numbered in the order the systems were added when several
+share it). Drake writes the DOT wires in the order of the systems' addresses: :func:`write_diagram` sorts
+them by their node and port numbers.
 """
 
 from __future__ import annotations
 
 import pathlib
+import re
 import shutil
 import subprocess
 from collections.abc import Iterable, Sequence
@@ -24,9 +31,19 @@ from typing import TYPE_CHECKING
 from xml.sax.saxutils import escape
 
 if TYPE_CHECKING:
-    from pydrake.systems.framework import Diagram
+    from pydrake.systems.framework import Diagram, System
 
-__all__ = ["DiagramGraph", "Edge", "ExportedPort", "SystemNode", "diagram_graph", "render_svg", "write_diagram"]
+__all__ = [
+    "DiagramGraph",
+    "Edge",
+    "ExportedPort",
+    "SystemNode",
+    "diagram_graph",
+    "render_svg",
+    "sorted_dot_edges",
+    "stable_names",
+    "write_diagram",
+]
 
 
 @dataclass(frozen=True, order=True)
@@ -78,8 +95,52 @@ class DiagramGraph:
     outputs: tuple[ExportedPort, ...] = field(default=())
 
 
+_ADDRESS_NAME = re.compile(r"^(?:.*/)?([^/@]+)@[0-9a-fA-F]+$")
+"""Drake's default name of a system left unnamed: its C++ type's path, ``@`` and its address in hexadecimal."""
+
+
+def stable_names(names: Sequence[str]) -> list[str]:
+    """``names`` with each of Drake's address-based default names replaced by its type, the same in every process.
+
+    ``drake/systems/Multiplexer@000055e97e5cdcb0`` becomes ``Multiplexer``; when several would
+    share a name (or take one already in ``names``), they become ``Multiplexer#1``, ``Multiplexer#2``, ...
+    in the order of ``names`` (a diagram's `GetSystems` order: the order the systems were added).
+    Every other name is kept.
+
+    Args:
+        names: The systems' names, in a stable order.
+
+    Returns:
+        The new names, one per name, all different when ``names`` are.
+    """
+    kinds = [m.group(1) if (m := _ADDRESS_NAME.match(name)) else None for name in names]
+    taken = {name for name, kind in zip(names, kinds, strict=True) if kind is None}
+    count: dict[str, int] = {}
+    for kind in kinds:
+        if kind is not None:
+            count[kind] = count.get(kind, 0) + 1
+    out: list[str] = []
+    number: dict[str, int] = {}
+    for name, kind in zip(names, kinds, strict=True):
+        if kind is None:
+            out.append(name)
+            continue
+        if count[kind] == 1 and kind not in taken:
+            out.append(kind)
+            continue
+        while True:
+            number[kind] = number.get(kind, 0) + 1
+            candidate = f"{kind}#{number[kind]}"
+            if candidate not in taken:
+                break
+        out.append(candidate)
+    return out
+
+
 def diagram_graph(diagram: Diagram) -> DiagramGraph:
     """Read the systems, connections and exported ports of a built Drake diagram.
+
+    A system Drake named after its address is named by :func:`stable_names`.
 
     Args:
         diagram: A built ``pydrake.systems.framework.Diagram``.
@@ -87,26 +148,33 @@ def diagram_graph(diagram: Diagram) -> DiagramGraph:
     Returns:
         The diagram's graph, with systems sorted by name and edges sorted by their fields.
     """
+    members = list(diagram.GetSystems())
+    drake_names = [s.get_name() for s in members]  # unique within a diagram
+    names = dict(zip(drake_names, stable_names(drake_names), strict=True))
+
+    def name(system: System) -> str:
+        return names[system.get_name()]
+
     systems = []
-    for system in diagram.GetSystems():
+    for system in members:
         inputs = tuple(system.get_input_port(i).get_name() for i in range(system.num_input_ports()))
         outputs = tuple(system.get_output_port(i).get_name() for i in range(system.num_output_ports()))
-        systems.append(SystemNode(system.get_name(), inputs, outputs))
+        systems.append(SystemNode(name(system), inputs, outputs))
     edges = []
     for (dst, input_index), (src, output_index) in diagram.connection_map().items():
         src_port = src.get_output_port(int(output_index)).get_name()
         dst_port = dst.get_input_port(int(input_index)).get_name()
-        edges.append(Edge(src.get_name(), src_port, dst.get_name(), dst_port))
+        edges.append(Edge(name(src), src_port, name(dst), dst_port))
     exported_inputs = []
     for i in range(diagram.num_input_ports()):
         port = diagram.get_input_port(i)
         for system, index in diagram.GetInputPortLocators(port.get_index()):
-            exported_inputs.append(ExportedPort(port.get_name(), system.get_name(), system.get_input_port(int(index)).get_name()))
+            exported_inputs.append(ExportedPort(port.get_name(), name(system), system.get_input_port(int(index)).get_name()))
     exported_outputs = []
     for i in range(diagram.num_output_ports()):
         port = diagram.get_output_port(i)
         system, index = diagram.get_output_port_locator(port.get_index())
-        exported_outputs.append(ExportedPort(port.get_name(), system.get_name(), system.get_output_port(int(index)).get_name()))
+        exported_outputs.append(ExportedPort(port.get_name(), name(system), system.get_output_port(int(index)).get_name()))
     return DiagramGraph(
         systems=tuple(sorted(systems)),
         edges=tuple(sorted(edges)),
@@ -243,7 +311,7 @@ def _order_columns(column: dict[str, int], topo: list[str], forward: set[tuple[s
         cols[column[node]].append(node)
     preds: dict[str, list[str]] = {n: [] for n in column}
     succs: dict[str, list[str]] = {n: [] for n in column}
-    for src, dst in forward:
+    for src, dst in sorted(forward):
         preds[dst].append(src)
         succs[src].append(dst)
 
@@ -461,8 +529,39 @@ def render_svg(graph: DiagramGraph, *, title: str = "") -> str:
     return "\n".join(out) + "\n"
 
 
+_DOT_EDGE = re.compile(r"^\S+ -> \S+$")
+"""A wire of Drake's DOT text: ``s4:y0:e -> s6:u0:w`` (node, port, compass point at each end)."""
+
+
+def _natural_key(text: str) -> tuple[tuple[int, int | str], ...]:
+    """``text`` split into runs of digits (compared as numbers) and of other characters (``s10`` after ``s9``)."""
+    return tuple((0, int(part)) if part.isdigit() else (1, part) for part in re.findall(r"\d+|\D+", text))
+
+
+def sorted_dot_edges(dot_text: str) -> str:
+    """Drake's DOT text with each block of consecutive wire lines sorted by node and port number, source first.
+
+    Drake writes the wires in the order of the connected systems' memory addresses, which changes from
+    one process to the next; the nodes, their ports and everything else stay as Drake wrote them.
+    """
+    lines = dot_text.split("\n")
+    out: list[str] = []
+    block: list[str] = []
+    for line in lines:
+        if _DOT_EDGE.match(line):
+            block.append(line)
+            continue
+        out.extend(sorted(block, key=_natural_key))
+        block = []
+        out.append(line)
+    out.extend(sorted(block, key=_natural_key))
+    return "\n".join(out)
+
+
 def write_diagram(diagram: Diagram, out: pathlib.Path) -> pathlib.Path:
-    """Write a diagram as SVG to ``out`` and its Graphviz DOT text to ``out.with_suffix(".dot")``.
+    """Write a diagram as SVG to ``out`` and its Graphviz DOT text to ``out.with_suffix(".dot")``, the same bytes every run.
+
+    The DOT text is Drake's with its wires sorted (:func:`sorted_dot_edges`).
 
     The SVG comes from Graphviz's ``dot -Tsvg`` when ``dot`` is on ``PATH``, else from
     :func:`render_svg`. Parent directories are created.
@@ -483,7 +582,7 @@ def write_diagram(diagram: Diagram, out: pathlib.Path) -> pathlib.Path:
     if out.suffix.lower() != ".svg":
         raise ValueError(f"diagram output must be an .svg file, got {out}")
     out.parent.mkdir(parents=True, exist_ok=True)
-    dot_text = diagram.GetGraphvizString()
+    dot_text = sorted_dot_edges(diagram.GetGraphvizString())
     out.with_suffix(".dot").write_text(dot_text, encoding="utf-8")
     dot = shutil.which("dot")
     if dot is not None:

@@ -2,15 +2,27 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
+import sys
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import pytest
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import Adder, ConstantVectorSource, Gain, Integrator
+from pydrake.systems.primitives import Adder, ConstantVectorSource, Gain, Integrator, Multiplexer
 
-from oc_drake.diagram_svg import DiagramGraph, Edge, SystemNode, diagram_graph, render_svg, write_diagram
+from oc_drake.diagram_svg import (
+    DiagramGraph,
+    Edge,
+    SystemNode,
+    diagram_graph,
+    render_svg,
+    sorted_dot_edges,
+    stable_names,
+    write_diagram,
+)
 
 SVG = "{http://www.w3.org/2000/svg}"
 
@@ -185,3 +197,74 @@ def test_render_svg_routes_a_skip_edge_around_the_box_between():
     channel_y = float(skip.get("d").split(" L")[1].split()[0].split(",")[1])
     assert not top <= channel_y <= bottom
     assert not any("back" in (p.get("class") or "") for p in _edge_paths(root))
+
+
+def test_stable_names_call_address_named_systems_by_their_type():
+    names = [
+        "plant",
+        "drake/systems/Multiplexer@000055e97e5cdcb0",
+        "drake/systems/Gain@00007f00aa000010",
+        "drake/systems/Multiplexer@000055e97e5cd000",
+        "Gain",
+        "an@email",
+    ]
+    assert stable_names(names) == ["plant", "Multiplexer#1", "Gain#1", "Multiplexer#2", "Gain", "an@email"]
+    assert stable_names(["drake/systems/Adder@0000000000000001"]) == ["Adder"]
+    assert stable_names(["drake/systems/Adder@01", "Adder#1", "drake/systems/Adder@02"]) == ["Adder#2", "Adder#1", "Adder#3"]
+
+
+def test_diagram_graph_names_an_unnamed_system_by_its_type():
+    builder = DiagramBuilder()
+    const = builder.AddSystem(ConstantVectorSource([1.0]))
+    const.set_name("constant")
+    mux = builder.AddSystem(Multiplexer([1, 1]))  # unnamed: Drake names it after its address
+    builder.Connect(const.get_output_port(), mux.get_input_port(0))
+    builder.Connect(const.get_output_port(), mux.get_input_port(1))
+    diagram = builder.Build()
+    assert "@" in mux.get_name()
+    graph = diagram_graph(diagram)
+    assert [s.name for s in graph.systems] == ["Multiplexer", "constant"]
+    assert {e.dst for e in graph.edges} == {"Multiplexer"}
+
+
+def test_sorted_dot_edges_sorts_each_block_of_wires_by_node_and_port_number():
+    text = "\n".join(
+        [
+            "digraph _10 {",
+            "s10 [shape=none];",
+            "s9:y0:e -> s10:u1:w",
+            "s10:y0:e -> s2:u0:w",
+            "s9:y0:e -> s10:u0:w",
+            "s2:y1:e -> s9:u0:w",
+        ]
+        + ["}", "s3:y0:e -> s2:u0:w", "s2:y0:e -> s3:u0:w", "}", ""]
+    )
+    assert sorted_dot_edges(text) == "\n".join(
+        [
+            "digraph _10 {",
+            "s10 [shape=none];",
+            "s2:y1:e -> s9:u0:w",
+            "s9:y0:e -> s10:u0:w",
+            "s9:y0:e -> s10:u1:w",
+            "s10:y0:e -> s2:u0:w",
+        ]
+        + ["}", "s2:y0:e -> s3:u0:w", "s3:y0:e -> s2:u0:w", "}", ""]
+    )
+
+
+@pytest.mark.parametrize("executor", ["kinematic", "assisted"])
+def test_oc_drake_diagram_writes_the_same_bytes_in_two_fresh_processes(tmp_path, executor):
+    """Two processes (with different string hashing) write the same SVG and DOT, with no memory address in them."""
+    root = Path(__file__).resolve().parents[1]
+    outputs = []
+    for hash_seed in ("1", "2"):
+        out = tmp_path / hash_seed / "diagram.svg"
+        env = dict(os.environ, PYTHONPATH=str(root), PYTHONHASHSEED=hash_seed)
+        command = [sys.executable, "-m", "oc_drake.cli", "diagram", "--executor", executor, "--out", str(out)]
+        result = subprocess.run(command, cwd=root, env=env, capture_output=True, text=True, timeout=300)
+        assert result.returncode == 0, result.stderr
+        outputs.append((out.read_bytes(), out.with_suffix(".dot").read_bytes()))
+    (svg_1, dot_1), (svg_2, dot_2) = outputs
+    assert svg_1 == svg_2
+    assert dot_1 == dot_2
+    assert b"@0000" not in svg_1
