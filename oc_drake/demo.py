@@ -2,12 +2,15 @@
 
 One `SceneSpec` builds the plant, the standing controller holds the knees-bent pose for a few
 seconds, and the run folder receives a self-contained Meshcat replay and a summary. (`oc-drake
-demo` without ``--standing`` runs the closed loop instead: `oc_drake.run`.)
+demo` without ``--standing`` runs the closed loop instead: `oc_drake.run`.) Stopped early, by
+SIGINT, SIGTERM or an exception, it writes them for the time simulated, the summary saying
+``"interrupted": true``, as `oc_drake.run.run_task` does.
 """
 
 from __future__ import annotations
 
 import platform
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +25,7 @@ from oc_drake import __version__
 from oc_drake.adapters import DrakeRobotAdapter, drake_object_state
 from oc_drake.models.drake_builder import build_drake_scene
 from oc_drake.models.scene import SceneSpec
-from oc_drake.runs import write_json, write_scene
+from oc_drake.runs import RunInterrupted, interruption, stop_on_signals, write_json, write_scene
 from oc_drake.state import RobotState
 from oc_drake.systems.standing_controller import StandingControllerSystem
 from oc_drake.timing import CONTROL_PERIOD_S
@@ -40,12 +43,17 @@ class StandingTrace:
         pelvis_position: (T, 3) m.
         object_positions: object name -> (T, 3) m.
         wall_time_s: wall-clock time the simulation took.
+        interrupted_by: what stopped it before ``duration_s`` (``"SIGINT"``, ``"SIGTERM"``,
+            ``"KeyboardInterrupt"``, ``"<exception type>: <message>"``), or ``None``.
+        error: the exception that stopped it, or ``None``.
     """
 
     time: np.ndarray
     pelvis_position: np.ndarray
     object_positions: dict[str, np.ndarray]
     wall_time_s: float
+    interrupted_by: str | None = None
+    error: Exception | None = None
 
 
 def simulate_standing(
@@ -55,7 +63,12 @@ def simulate_standing(
     meshcat: Meshcat | None = None,
     progress: bool = False,
 ) -> StandingTrace:
-    """Simulate the G1 standing in ``spec`` for ``duration_s`` in Drake (recording to ``meshcat`` if given)."""
+    """Simulate the G1 standing in ``spec`` for ``duration_s`` in Drake (recording to ``meshcat`` if given).
+
+    SIGINT and SIGTERM (`oc_drake.runs.stop_on_signals`), a `KeyboardInterrupt` or an exception
+    inside the simulation stop it at the tick reached; the trace says so (``interrupted_by``,
+    ``error``) and holds the ticks simulated until then.
+    """
     scene = build_drake_scene(spec, visual=meshcat is not None)
     builder, plant = scene.builder, scene.plant
     pose = spec.robot.base_pose()
@@ -88,14 +101,33 @@ def simulate_standing(
 
     start = time.perf_counter()
     sample()
-    for k in tqdm(range(1, ticks + 1), desc="simulating", unit="tick", disable=not progress, leave=False):
-        simulator.AdvanceTo(k * CONTROL_PERIOD_S)
-        sample()
+    interrupted_by: str | None = None
+    error: Exception | None = None
+    with stop_on_signals() as stop:
+        try:
+            for k in tqdm(range(1, ticks + 1), desc="simulating", unit="tick", disable=not progress, leave=False):
+                if stop.signal is not None:
+                    break
+                simulator.AdvanceTo(k * CONTROL_PERIOD_S)
+                sample()
+        except KeyboardInterrupt as e:
+            interrupted_by = interruption(e)
+        except Exception as e:  # inside the simulation: the trace ends here and carries it
+            interrupted_by, error = interruption(e), e
+    interrupted_by = interrupted_by if interrupted_by is not None else stop.signal
     wall = time.perf_counter() - start
     if visualizer is not None:
         visualizer.StopRecording()
         visualizer.PublishRecording()
-    return StandingTrace(np.array(times), np.array(pelvis), {n: np.array(v) for n, v in objects.items()}, wall)
+    n = min(len(times), len(pelvis), *(len(v) for v in objects.values()))  # a tick cut short by an exception is dropped
+    return StandingTrace(
+        np.array(times[:n]),
+        np.array(pelvis[:n]),
+        {name: np.array(v[:n]) for name, v in objects.items()},
+        wall,
+        interrupted_by,
+        error,
+    )
 
 
 def standing_summary(spec: SceneSpec, trace: StandingTrace) -> dict[str, Any]:
@@ -108,6 +140,8 @@ def standing_summary(spec: SceneSpec, trace: StandingTrace) -> dict[str, Any]:
         "task": "stand",
         "executor": "standing_pd",
         "scene": spec.name,
+        "interrupted": trace.interrupted_by is not None,
+        "interrupted_by": trace.interrupted_by,
         "success": max_dz < STAND_TOLERANCE_M,
         "pelvis_height_start_m": float(z[0]),
         "pelvis_height_end_m": float(z[-1]),
@@ -121,7 +155,12 @@ def standing_summary(spec: SceneSpec, trace: StandingTrace) -> dict[str, Any]:
 
 
 def run_demo(spec: SceneSpec, out_dir: Path, *, duration_s: float = 2.0, progress: bool = True) -> dict[str, Any]:
-    """Run the standing demo and write ``replay.html``, ``summary.json`` and ``scene.yaml`` into ``out_dir``."""
+    """Run the standing demo and write ``replay.html``, ``summary.json`` and ``scene.yaml`` into ``out_dir``.
+
+    Raises:
+        RunInterrupted: SIGINT, SIGTERM or a `KeyboardInterrupt` stopped the simulation (the files are written).
+        Exception: the exception that stopped the simulation, again, once the files are written.
+    """
     meshcat = Meshcat()
     robot_xy = np.array(spec.robot.position)
     meshcat.SetCameraPose(np.array([*(robot_xy + [2.2, -2.6]), 1.6]), np.array([*(robot_xy + [0.5, 0.0]), 0.5]))
@@ -132,4 +171,13 @@ def run_demo(spec: SceneSpec, out_dir: Path, *, duration_s: float = 2.0, progres
     (out_dir / "replay.html").write_text(meshcat.StaticHtml())
     write_scene(out_dir / "scene.yaml", spec)
     write_json(out_dir / "summary.json", summary)
+    if trace.error is not None:
+        trace.error.add_note(f"oc_drake: the demo stopped at t = {summary['sim_time_s']:.3f} s; its files are in {out_dir}")
+        raise trace.error
+    if trace.interrupted_by is not None:
+        print(
+            f"interrupted by {trace.interrupted_by} at t = {summary['sim_time_s']:.2f} s simulated; wrote {out_dir}/",
+            file=sys.stderr,
+        )
+        raise RunInterrupted(trace.interrupted_by, summary, out_dir)
     return summary

@@ -8,6 +8,7 @@ exists only random weights, so the robot falls).
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -29,10 +30,10 @@ from oc_drake.disturb import (
     set_object_pose,
 )
 from oc_drake.errors import UsageError
-from oc_drake.logs import read_run_log
+from oc_drake.logs import RunLog, read_run_log
 from oc_drake.models.scene import SceneSpec
 from oc_drake.planning.output import replay_from_arrays
-from oc_drake.runs import write_json, write_scene
+from oc_drake.runs import RunInterrupted, interruption, stop_on_signals, write_json, write_scene
 from oc_drake.state import ObjectStates
 from oc_drake.systems.assisted_executor import AssistedExecutor
 from oc_drake.systems.closed_loop import ClosedLoop, build_assisted_loop, build_kinematic_loop, build_policy_loop
@@ -74,6 +75,12 @@ def run_task(
 ) -> dict[str, Any]:
     """Run ``task`` until it completes (or ``max_time_s``); write ``log.mcap``, ``replay.html``, ``summary.json``, ``diagram.svg``.
 
+    A run stopped early still closes its log and writes every file, ``summary.json`` saying
+    ``"interrupted": true``, by what (``"interrupted_by"``) and the ``sim_time_s`` reached: SIGINT or
+    SIGTERM (handled only while it simulates, `oc_drake.runs.stop_on_signals`) end it after the
+    current step with `oc_drake.runs.RunInterrupted` (exit status 130 or 143); an exception inside
+    the simulation is raised again once the files are written (exit status 1).
+
     Args:
         scene: the scene.
         task: the task.
@@ -114,63 +121,118 @@ def run_task(
         simulator.set_target_realtime_rate(1.0)
     disturbances: list[Disturbance] = []
     rng = np.random.default_rng(seed)
-    with timing() as timer:  # the timer is deactivated however the run ends
+    context = simulator.get_mutable_context()
+    cf_context = loop.cf_gen.GetMyContextFromRoot(context)
+    error: Exception | None = None
+    keyboard_interrupt = False
+    # The timer is deactivated and the signal handlers restored however the run ends.
+    with timing() as timer, stop_on_signals() as stop:
         start = time.perf_counter()
         if loop.visualizer is not None:
             loop.visualizer.StartRecording()
-        simulator.Initialize()
-        context = simulator.get_mutable_context()
-        cf_context = loop.cf_gen.GetMyContextFromRoot(context)
-        done_at = None
-        transport_since: float | None = None
         bar = tqdm(total=round(max_time_s, 3), desc="simulating", unit="s sim", disable=not progress, leave=False)
-        t = 0.0
-        while t < max_time_s - 1e-9:
-            step = min(CHUNK_S, max_time_s - t)
-            if disturb == "offset" and not disturbances and t < OFFSET_AT_S <= t + step:
-                step = OFFSET_AT_S - t
-            t = round(t + step, 10)
-            simulator.AdvanceTo(t)
-            bar.update(round(step, 3))
-            status = loop.cf_gen.status(cf_context)
-            if disturb is not None and not disturbances:
-                transport_since = transport_since if transport_since is not None or status.last_phase != "transport" else t
-                due = (
-                    t >= OFFSET_AT_S
-                    if disturb == "offset"
-                    else transport_since is not None and t - transport_since >= DROP_AFTER_TRANSPORT_S
-                )
-                if due:
-                    disturbances.append(_disturb(disturb, loop, context, task, scene, t, rng))
-            if status.done:
-                # Done: let the stand-up CF-Gen planned play out, then settle.
-                plan = loop.cf_gen.plan_output.Eval(cf_context)
-                if plan.frame(control_tick(t)) >= plan.reference.num_frames - 1:
-                    done_at = done_at if done_at is not None else t
-                    if t - done_at >= SETTLE_S:
-                        break
+        try:
+            simulator.Initialize()
+            done_at = None
+            transport_since: float | None = None
+            t = 0.0
+            while t < max_time_s - 1e-9 and stop.signal is None:
+                step = min(CHUNK_S, max_time_s - t)
+                if disturb == "offset" and not disturbances and t < OFFSET_AT_S <= t + step:
+                    step = OFFSET_AT_S - t
+                t = round(t + step, 10)
+                simulator.AdvanceTo(t)
+                bar.update(round(step, 3))
+                status = loop.cf_gen.status(cf_context)
+                if disturb is not None and not disturbances:
+                    transport_since = transport_since if transport_since is not None or status.last_phase != "transport" else t
+                    due = (
+                        t >= OFFSET_AT_S
+                        if disturb == "offset"
+                        else transport_since is not None and t - transport_since >= DROP_AFTER_TRANSPORT_S
+                    )
+                    if due:
+                        disturbances.append(_disturb(disturb, loop, context, task, scene, t, rng))
+                if status.done:
+                    # Done: let the stand-up CF-Gen planned play out, then settle.
+                    plan = loop.cf_gen.plan_output.Eval(cf_context)
+                    if plan.frame(control_tick(t)) >= plan.reference.num_frames - 1:
+                        done_at = done_at if done_at is not None else t
+                        if t - done_at >= SETTLE_S:
+                            break
+        except KeyboardInterrupt:  # a second Ctrl-C, or one the handler could not catch
+            keyboard_interrupt = True
+        except Exception as e:  # inside the simulation: the run ends here, with its files, and raises it again
+            error = e
         bar.close()
         wall = time.perf_counter() - start
         if loop.visualizer is not None:
             loop.visualizer.StopRecording()
             loop.visualizer.PublishRecording()
+    interrupted_by = interruption(error) if error is not None else "KeyboardInterrupt" if keyboard_interrupt else stop.signal
     assert loop.logger is not None
     loop.logger.close()
+    log = read_run_log(log_path)
+    sim_time = float(context.get_time())
+    summary: dict[str, Any] = {
+        "task": task.name,
+        "executor": executor,
+        "seed": seed,
+        "interrupted": interrupted_by is not None,
+        "interrupted_by": interrupted_by,
+    }
+    events: list[list[Any]] = []
+    try:
+        summary.update(_outcome(loop, context, task, log, sim_time))
+        events = [list(e) for e in loop.cf_gen.status(cf_context).events]
+    except Exception as e:
+        if error is None:
+            raise
+        summary["summary_error"] = interruption(e)  # the state the exception left cannot be evaluated
+    summary.update(
+        {
+            "disturbances": [vars(d) for d in disturbances],
+            "sim_time_s": sim_time,
+            "wall_time_s": wall,
+            "realtime_factor": sim_time / wall if wall > 0 else None,
+            "systems_ms": timer.summary(),
+            "timing_table": timer.table(wall),
+            "events": events,
+        }
+    )
+    write_json(out_dir / "summary.json", summary)
+    write_scene(out_dir / "scene.yaml", scene)
+    if error is None or len(log.robot.time) > 0:
+        replay_from_arrays(
+            scene,
+            log.robot.time,
+            log.robot.base_position,
+            log.robot.base_quaternion,
+            log.robot.joint_positions,
+            log.objects.names,
+            log.objects.poses,
+            out_dir / "replay.html",
+        )
+    write_diagram(loop.diagram, out_dir / "diagram.svg")
+    if error is not None:
+        error.add_note(f"oc_drake: the run stopped at t = {sim_time:.3f} s; its log.mcap and summary.json are in {out_dir}")
+        raise error
+    if interrupted_by is not None:
+        print(
+            f"interrupted by {interrupted_by} at t = {sim_time:.1f} s simulated; wrote {out_dir}/: summary.json, log.mcap, "
+            "replay.html, diagram.svg, scene.yaml",
+            file=sys.stderr,
+        )
+        raise RunInterrupted(interrupted_by, summary, out_dir)
+    return summary
+
+
+def _outcome(loop: ClosedLoop, context: Any, task: Task, log: RunLog, sim_time: float) -> dict[str, Any]:
+    """The summary's account of the task at the end of a run: success, stages, rest, replans, the assist's impulse."""
+    cf_context = loop.cf_gen.GetMyContextFromRoot(context)
     status = loop.cf_gen.status(cf_context)
     objects = loop.cf_gen.objects_input.Eval(cf_context)
     robot = loop.cf_gen.robot_input.Eval(cf_context)
-    log = read_run_log(log_path)
-    replay_from_arrays(
-        scene,
-        log.robot.time,
-        log.robot.base_position,
-        log.robot.base_quaternion,
-        log.robot.joint_positions,
-        log.objects.names,
-        log.objects.poses,
-        out_dir / "replay.html",
-    )
-    sim_time = float(context.get_time())
     # The objects REST_WINDOW_S before the end, from the log (rest is judged on the mean speed over that window).
     back = min(len(log.objects.time) - 1, round(REST_WINDOW_S / CONTROL_PERIOD_S))
     window = float(log.objects.time[-1] - log.objects.time[-1 - back]) if back > 0 else 0.0
@@ -180,10 +242,7 @@ def run_task(
     impulse_f, impulse_t = (0.0, 0.0)
     if isinstance(loop.executor, AssistedExecutor):
         impulse_f, impulse_t = loop.executor.impulses(loop.executor.GetMyContextFromRoot(context))
-    summary = {
-        "task": task.name,
-        "executor": executor,
-        "seed": seed,
+    return {
         "success": window > 0 and bool(loop.planner.task_success(objects, before, window, robot.state)),
         "stages_complete": bool(loop.planner.success(objects)),
         "objects_at_rest": at_rest,
@@ -194,18 +253,7 @@ def run_task(
         "assist_impulse_Ns": impulse_f,
         "assist_angular_impulse_Nms": impulse_t,
         "mean_assist_force_N": impulse_f / sim_time if sim_time > 0 else 0.0,
-        "disturbances": [vars(d) for d in disturbances],
-        "sim_time_s": sim_time,
-        "wall_time_s": wall,
-        "realtime_factor": sim_time / wall if wall > 0 else None,
-        "systems_ms": timer.summary(),
-        "timing_table": timer.table(wall),
-        "events": [list(e) for e in status.events],
     }
-    write_json(out_dir / "summary.json", summary)
-    write_scene(out_dir / "scene.yaml", scene)
-    write_diagram(loop.diagram, out_dir / "diagram.svg")
-    return summary
 
 
 def _in_order(states: ObjectStates, names: tuple[str, ...]) -> ObjectStates:

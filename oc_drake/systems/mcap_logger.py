@@ -54,7 +54,10 @@ class McapLogger(LeafSystem):
     writes the events after the count stored at the previous publish time.
 
     The file is opened at the first publish and must be closed with `close` after the
-    simulation (until then the MCAP summary is missing). A file records one run: a publish at or
+    simulation, however it ended: a simulation stopped by an exception (in this system or any
+    other) or by a signal still closes to a complete log of every message written until it stopped. Until
+    then the file lacks its last chunk and its MCAP summary (`oc_drake.logs.read_run_log` reads
+    it as truncated, up to its last complete chunk). A file records one run: a publish at or
     before the last time written (the context reset, for example from a cloned context, or the
     simulator initialized again) raises `RuntimeError` and writes nothing, so the file stays a
     valid log of the first run; a new run needs a new `McapLogger` with a new path.

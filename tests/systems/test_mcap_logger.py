@@ -1,7 +1,8 @@
-"""McapLogger: port contract, 50 Hz publishes, unconnected ports skipped, events once each, reset safety."""
+"""McapLogger: port contract, 50 Hz publishes, unconnected ports skipped, events once each, reset safety, a failed run's log."""
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,7 +13,7 @@ from pydrake.systems.framework import Context, DiagramBuilder, EventStatus, Leaf
 from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 
 from oc_drake.contact_flow import FLOW_SIZE
-from oc_drake.logs import read_run_log, read_topic
+from oc_drake.logs import TruncatedLogWarning, read_run_log, read_topic
 from oc_drake.models import g1
 from oc_drake.observation import body_poses_from_state
 from oc_drake.state import ObjectStates, RobotSnapshot, RobotState
@@ -186,3 +187,36 @@ def test_close_without_a_publish_writes_an_empty_log(tmp_path):
     assert not path.exists()  # opened lazily
     logger.close()
     assert read_run_log(path).events == ()
+
+
+class _FailsAt(LeafSystem):
+    """A 50 Hz update that raises once the time reaches ``t_fail``, like a system failing inside a run."""
+
+    def __init__(self, t_fail: float) -> None:
+        super().__init__()
+        self.t_fail = t_fail
+        self.DeclarePeriodicUnrestrictedUpdateEvent(0.02, 0.0, self._Update)
+
+    def _Update(self, context: Context, state: State) -> EventStatus:
+        if context.get_time() >= self.t_fail - 1e-9:
+            raise RuntimeError(f"failed at t = {context.get_time()}")
+        return EventStatus.Succeeded()
+
+
+def test_a_simulation_stopped_by_an_exception_still_closes_to_a_complete_log(tmp_path):
+    path = tmp_path / "failed.mcap"
+    b = DiagramBuilder()
+    logger = b.AddSystem(McapLogger(path=path))
+    b.Connect(b.AddSystem(ConstantVectorSource(ACTION)).get_output_port(), logger.action_input)
+    b.AddSystem(_FailsAt(0.06))
+    simulator = Simulator(b.Build())
+    with pytest.raises(RuntimeError, match="failed at t = 0.06"):
+        simulator.AdvanceTo(0.1)
+    logger.close()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TruncatedLogWarning)
+        log = read_run_log(path)
+    assert not log.truncated
+    # The publish at a time runs before the updates of that time: t = 0.06 is written, the failing update follows it.
+    np.testing.assert_allclose(log.action.time, TIMES[:4], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(log.action.values, np.tile(ACTION, (4, 1)))
