@@ -45,6 +45,9 @@ PURE = (
     "oc_drake.tasks.stages",
     "oc_drake.tasks.task",
     "oc_drake.timing",
+    "train.data",
+    "train.motion",
+    "train.references",
 )
 """Every pure core module (an explicit list: a new pure module is added here by hand)."""
 
