@@ -10,8 +10,11 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 import reprlib
+import stat
 from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -28,14 +31,23 @@ _REPR.maxother = 60
 
 NAME_CHARACTERS = "letters, digits, '_' or '-'"
 """What a `name` may hold, as a message says it."""
+SHOW_MAX_CHARACTERS = 72
+"""`show` cuts a repr longer than this (keeping its start and ``...``)."""
+MAX_INPUT_BYTES = 1_000_000
+"""A scene file or a plan file may hold at most this many bytes (1 MB); a larger one is refused unread."""
 
 
 def show(value: Any) -> str:
-    """A short, bounded repr of ``value`` for an error message (never raises, never recurses deeply)."""
+    """A short, bounded repr of ``value`` for an error message (never raises, never recurses deeply).
+
+    At most `SHOW_MAX_CHARACTERS` characters: nested containers are cut by `reprlib` (a few
+    entries, three levels), and what is still longer is cut to its start and ``...``.
+    """
     try:
-        return _REPR.repr(value)
+        text = _REPR.repr(value)
     except Exception:  # a repr that fails (an int beyond str's digit limit, a hostile __repr__)
         return f"a {type(value).__name__}"
+    return text if len(text) <= SHOW_MAX_CHARACTERS else text[: SHOW_MAX_CHARACTERS - 3] + "..."
 
 
 def child(where: str, key: Any) -> str:
@@ -164,3 +176,129 @@ def choice(value: Any, where: str, choices: tuple[str, ...], what: str, error: E
     if not isinstance(value, str) or value not in choices:
         raise error(where, f"unknown {what} {show(value)} (known: {', '.join(choices)})")
     return value
+
+
+def read_text_file(path: str | Path, where: str, error: ErrorType, *, max_bytes: int = MAX_INPUT_BYTES) -> str:
+    """The UTF-8 text of a user's input file, refused before reading when it is not a small regular file.
+
+    Args:
+        path: the file.
+        where: the field path errors name (``scene``, ``plan``).
+        error: the parser's error class.
+        max_bytes: the largest file accepted (`MAX_INPUT_BYTES` by default).
+
+    Returns:
+        The text.
+
+    Raises:
+        OcDrakeError: (as ``error(where, reason)``) when the path cannot be read (missing, no
+            permission, a NUL character in it), is a folder, a pipe or a device (which could
+            block or never end), holds more than ``max_bytes`` bytes, or is not UTF-8. Every
+            reason starts ``cannot read '<path>'`` or names the path.
+    """
+    shown = repr(str(path))
+    try:
+        info = os.stat(path)
+    except OSError as e:
+        raise error(where, f"cannot read {shown}: {e.strerror or e}") from None
+    except ValueError:  # an embedded NUL character
+        raise error(where, f"cannot read {shown}: the path holds a NUL character") from None
+    if stat.S_ISDIR(info.st_mode):
+        raise error(where, f"cannot read {shown}: it is a folder, not a file")
+    if not stat.S_ISREG(info.st_mode):
+        raise error(where, f"cannot read {shown}: not a regular file (a pipe, a socket or a device)")
+    too_big = f"{shown} holds more than {max_bytes} bytes, the most an input file may hold"
+    if info.st_size > max_bytes:
+        raise error(where, too_big)
+    try:
+        with open(path, "rb") as f:
+            data = f.read(max_bytes + 1)
+    except OSError as e:
+        raise error(where, f"cannot read {shown}: {e.strerror or e}") from None
+    if len(data) > max_bytes:  # it grew since the stat
+        raise error(where, too_big)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise error(where, f"{shown} is not UTF-8 text (byte {e.start})") from None
+
+
+def bounded_data(value: Any, where: str, error: ErrorType, *, max_values: int, max_depth: int) -> None:
+    """Refuse decoded data (YAML, JSON) that expands to too many values, nests too deeply or contains itself.
+
+    A YAML alias shares one object between several places, so ten lines can stand for a tree of
+    ten to the ninth values (the "billion laughs"): walking it naively never ends. This walk
+    counts each shared object's expanded size once (memoized by identity), so it runs in time
+    linear in the number of distinct objects, however large the expansion.
+
+    Args:
+        value: the decoded data (dicts, lists, scalars).
+        where: the field path errors name.
+        error: the parser's error class.
+        max_values: the most values (containers and scalars, counted as expanded) accepted.
+        max_depth: the deepest nesting accepted (a scalar at the top is depth 0).
+
+    Raises:
+        OcDrakeError: (as ``error(where, reason)``) over either bound, or for a container that
+            contains itself (an alias inside its own anchor).
+    """
+    too_many = f"expands to more than {max_values} values (YAML aliases repeat their anchors)"
+    too_deep = f"nests deeper than {max_depth} levels"
+    if not _is_container(value):
+        return
+    if max_values < 1:
+        raise error(where, too_many)
+    if max_depth < 1:
+        raise error(where, too_deep)
+    finished: dict[int, tuple[int, int]] = {}  # id -> (expanded values, depth) of each container walked
+    keep: list[Any] = [value]  # every container walked stays alive, so that no id is reused during the walk
+    stack = [_Frame(value, 0)]
+    while stack:
+        frame = stack[-1]
+        if frame.next == len(frame.children):
+            stack.pop()
+            finished[id(frame.node)] = (frame.values, frame.depth)
+            if stack:
+                stack[-1].add(frame.values, frame.depth)
+                if stack[-1].values > max_values:
+                    raise error(where, too_many)
+            continue
+        kid = frame.children[frame.next]
+        frame.next += 1
+        if not _is_container(kid):
+            frame.add(1, 0)
+        elif id(kid) in finished:
+            frame.add(*finished[id(kid)])
+        elif any(f.node is kid for f in stack):
+            raise error(where, "contains itself (a YAML alias inside its own anchor)")
+        else:
+            keep.append(kid)
+            stack.append(_Frame(kid, frame.level + 1))
+        if frame.values > max_values:
+            raise error(where, too_many)
+        if stack[-1].level + stack[-1].depth > max_depth or frame.level + frame.depth > max_depth:
+            raise error(where, too_deep)
+
+
+def _is_container(node: Any) -> bool:
+    return isinstance(node, (Mapping, list, tuple))
+
+
+class _Frame:
+    """A container being walked by `bounded_data`: its children, the next one, and the totals so far.
+
+    ``level`` is its nesting level (the top container 0); ``values`` counts it and its expanded
+    contents walked so far; ``depth`` is the depth of that part (1 for a container of scalars).
+    """
+
+    def __init__(self, node: Any, level: int) -> None:
+        self.node = node
+        self.level = level
+        self.children = [v for pair in node.items() for v in pair] if isinstance(node, Mapping) else list(node)
+        self.next = 0
+        self.values = 1
+        self.depth = 1
+
+    def add(self, values: int, depth: int) -> None:
+        self.values += values
+        self.depth = max(self.depth, depth + 1)
