@@ -4,16 +4,24 @@ A scene is the G1's initial pose and joint positions, the objects (movable boxes
 suitcases and balls, static tables, shelves, baskets and walls) with their sizes, masses,
 frictions and poses, and the floor. It loads from YAML (see ``oc_drake/models/scenes/``)
 and is validated as it loads: every mistake raises `InvalidSceneError` naming the field
-and the value.
+and the value, and nothing else escapes, however malformed the file. After the fields, the
+whole scene must be physically plausible (`oc_drake.models.plausibility`: sizes, masses,
+frictions and positions within bounds, no object inside the robot or another object).
 
 YAML is read with PyYAML and checked here, field by field, rather than with Drake's
 ``yaml_load_typed``: that keeps the error messages in the project's ``field: reason`` form
-and keeps the spec importable without pydrake (the training env reads it too).
+and keeps the spec importable without pydrake (the training env reads it too). The file is
+refused unread when it is larger than `oc_drake.validation.MAX_INPUT_BYTES` (1 MB) or no
+regular file, and refused when its YAML expands (through aliases) to more than
+`MAX_YAML_VALUES` values or nests deeper than `MAX_YAML_DEPTH`. `SceneLoader` reads ``1e9``
+(no dot, or no exponent sign) as a number, as YAML 1.2 does, where PyYAML's YAML 1.1 reads
+a string.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -32,10 +40,31 @@ from oc_drake.models.objects import (
     SIZE_LENGTH,
     half_extents,
 )
+from oc_drake.models.plausibility import MAX_OBJECTS, check_plausible
 from oc_drake.spatial import quat_to_rotation, yaw_quaternion
 
 SCENES_DIR = Path(__file__).parent / "scenes"
 """The example scene files shipped with the package."""
+MAX_YAML_VALUES = 100_000
+"""A scene file's YAML may expand to at most this many values (a 200-object scene is about 5000)."""
+MAX_YAML_DEPTH = 16
+"""A scene file's YAML may nest at most this deep (a scene nests 5 deep: objects, an object, pose, position)."""
+
+
+class SceneLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
+    """PyYAML's safe loader (the C one, libyaml, where installed) that also reads ``1e9`` as a float.
+
+    PyYAML resolves scalars by the YAML 1.1 rules, under which a float has a dot and an
+    exponent has a sign: ``1e9``, ``1E-3`` and ``1.0e9`` would be strings. This loader adds
+    the YAML 1.2 form (an optional dot, an optional exponent sign) as a float.
+    """
+
+
+SceneLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
 
 
 @dataclass(frozen=True)
@@ -264,18 +293,27 @@ def scene_from_dict(data: Any, *, name: str = "scene") -> SceneSpec:
     """Build and validate a `SceneSpec` from plain data (as YAML gives it)."""
     d = check.mapping(data, "scene", ("name", "robot", "objects", "floor"), InvalidSceneError, prefix="", optional=True)
     objects_raw = check.sequence(d.get("objects") or [], "objects", InvalidSceneError)
+    if len(objects_raw) > MAX_OBJECTS:
+        raise InvalidSceneError("objects", f"holds {len(objects_raw)} objects, more than the {MAX_OBJECTS} a scene may hold")
     floor = _mapping(d.get("floor"), "floor", ("friction",))
     spec = SceneSpec(
         robot=_robot(d.get("robot"), "robot"),
         objects=tuple(_object(o, f"objects[{i}]") for i, o in enumerate(objects_raw)),
         floor=FloorSpec(_number(floor.get("friction", 0.8), "floor.friction", nonnegative=True)),
-        name=str(d.get("name", name)),
+        name=check.name(d["name"], "name", InvalidSceneError) if "name" in d else name,
     )
     return validate_scene(spec)
 
 
 def validate_scene(spec: SceneSpec) -> SceneSpec:
-    """Check what spans fields (unique names, nothing under the floor); returns ``spec``."""
+    """Check what spans fields and physical plausibility; returns ``spec``.
+
+    Unique names, nothing under the floor, then `oc_drake.models.plausibility.check_plausible`
+    (sizes, masses, frictions and positions within bounds; no object inside the robot or another object).
+
+    Raises:
+        InvalidSceneError: naming the field and the value.
+    """
     seen: set[str] = set()
     for i, obj in enumerate(spec.objects):
         if obj.name in seen:
@@ -289,23 +327,44 @@ def validate_scene(spec: SceneSpec) -> SceneSpec:
         )
         if lowest < -1e-3:
             raise InvalidSceneError(f"objects[{i}].pose.position", f"the object reaches {lowest:.3f} m, below the floor")
+    check_plausible(spec)
     return spec
 
 
-def load_scene(path: str | Path) -> SceneSpec:
-    """Read a scene YAML file; `InvalidSceneError` on any mistake (a missing file included)."""
-    path = Path(path)
+def parse_scene_yaml(text: str, *, name: str = "scene", source: str = "the scene") -> SceneSpec:
+    """Parse scene YAML text with `SceneLoader` and validate it (`scene_from_dict`).
+
+    Args:
+        text: the YAML.
+        name: the scene's name when the YAML gives none.
+        source: how messages name the text (a file's path, quoted).
+
+    Raises:
+        InvalidSceneError: ``scene: ... is not valid YAML at line L`` (or cannot be read as YAML:
+            a 5000-digit integer, a date that does not exist), over `MAX_YAML_VALUES` or
+            `MAX_YAML_DEPTH`, or any field mistake. Nothing else is raised.
+    """
     try:
-        text = path.read_text()
-    except OSError as e:
-        raise InvalidSceneError("scene", f"cannot read {str(path)!r}: {e.strerror}") from e
-    try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=SceneLoader)  # noqa: S506 - SceneLoader is a SafeLoader
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise InvalidSceneError("scene", f"{str(path)!r} is not valid YAML{where}") from e
-    return scene_from_dict(data, name=path.stem)
+        raise InvalidSceneError("scene", f"{source} is not valid YAML{where}") from None
+    except (ValueError, TypeError, OverflowError, RecursionError) as e:  # a value PyYAML's constructors cannot build
+        raise InvalidSceneError("scene", f"{source} holds a value YAML cannot read ({check.show(str(e))})") from None
+    check.bounded_data(data, "scene", InvalidSceneError, max_values=MAX_YAML_VALUES, max_depth=MAX_YAML_DEPTH)
+    return scene_from_dict(data, name=name)
+
+
+def load_scene(path: str | Path) -> SceneSpec:
+    """Read a scene YAML file; `InvalidSceneError` on any mistake (a missing file included).
+
+    The file must be a regular file of at most `oc_drake.validation.MAX_INPUT_BYTES` bytes of
+    UTF-8 text (checked before it is parsed), then as `parse_scene_yaml`.
+    """
+    path = Path(path)
+    text = check.read_text_file(path, "scene", InvalidSceneError)
+    return parse_scene_yaml(text, name=path.stem, source=repr(str(path)))
 
 
 def default_scene() -> SceneSpec:
