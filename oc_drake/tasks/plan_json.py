@@ -12,13 +12,17 @@ Schema of the format; `prompt_template.txt` is the paper's prompt followed by th
 
 Every mistake raises `InvalidTaskError` whose ``path`` is the JSON path of the offending field
 (``subgoals[2].target.position_xy``; top-level keys are plain: ``task_type``, ``subgoals``) and
-whose reason names the value. No input, however malformed, raises anything else.
+whose reason names the value. No input, however malformed, raises anything else. A plan holds
+at most `MAX_SUBGOALS` subgoals; a plan file at most `oc_drake.validation.MAX_INPUT_BYTES`
+bytes (1 MB), refused unread when larger. The checks take time linear in the number of
+subgoals (the same-pose check hashes targets into a grid) times the number of static props.
 """
 
 from __future__ import annotations
 
 import json
 import math
+from collections import defaultdict
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -49,6 +53,8 @@ TARGET_TYPES: tuple[str, ...] = ("region", "pose")
 """The values of ``target.type``."""
 SAME_POSE_DISTANCE = 0.05
 """Two targets closer than this in x, y (and on the same support) send two objects to one pose, m."""
+MAX_SUBGOALS = 200
+"""A plan holds at most this many subgoals (a generated layout has one per box, up to 171)."""
 FOOTPRINT_KINDS: tuple[str, ...] = ("table", "shelf", "wall")
 """Static props whose footprint no target may lie in unless it is the target's ``support``.
 
@@ -193,11 +199,13 @@ def _target(value: Any, where: str, obj: ObjectSpec, scene: SceneSpec) -> tuple[
     return target, support
 
 
-def _check_footprints(xy: tuple[float, float], support: str | None, scene: SceneSpec, where: str) -> None:
+def _check_footprints(
+    xy: tuple[float, float], support: str | None, scene: SceneSpec, hulls: Sequence[tuple[ObjectSpec, np.ndarray]], where: str
+) -> None:
     if support is not None and (sup := _scene_object(scene, support)) is not None and sup.movable:
         return  # stacked on a movable object, which may itself rest on a prop
-    for prop in scene.objects:
-        if prop.kind in FOOTPRINT_KINDS and prop.name != support and _inside(_footprint(prop), xy):
+    for prop, hull in hulls:
+        if prop.name != support and _inside(hull, xy):
             raise InvalidTaskError(
                 where,
                 f"[{xy[0]:g}, {xy[1]:g}] lies inside the footprint of the {prop.kind} {prop.name!r}"
@@ -253,26 +261,60 @@ def parse_plan(data: Any, scene: SceneSpec, *, name: str = "plan-file") -> Task:
     subgoals = check.sequence(_required(d, "subgoals", ""), "subgoals", InvalidTaskError, what="a list of subgoals")
     if not subgoals:
         raise InvalidTaskError("subgoals", "must hold at least one subgoal, got []")
+    if len(subgoals) > MAX_SUBGOALS:
+        raise InvalidTaskError("subgoals", f"holds {len(subgoals)} subgoals, more than the {MAX_SUBGOALS} a plan may hold")
+    hulls = [(prop, _footprint(prop)) for prop in scene.objects if prop.kind in FOOTPRINT_KINDS]
+    targets = _TargetGrid(SAME_POSE_DISTANCE)
     stages: list[Stage] = []
     for i, raw in enumerate(subgoals):
         where = f"subgoals[{i}]"
         stage = _subgoal(raw, where, scene)
         xy = (float(stage.target.position_xy[0]), float(stage.target.position_xy[1]))
-        _check_footprints(xy, stage.support, scene, f"{where}.target.position_xy")
-        for j, earlier in enumerate(stages):
-            if (
-                earlier.object != stage.object
-                and earlier.support == stage.support
-                and math.dist(xy, (float(earlier.target.position_xy[0]), float(earlier.target.position_xy[1])))
-                < SAME_POSE_DISTANCE
-            ):
-                raise InvalidTaskError(
-                    f"{where}.target.position_xy",
-                    f"two objects sent to the same pose: [{xy[0]:g}, {xy[1]:g}] for {stage.object!r} is within "
-                    f"{SAME_POSE_DISTANCE:g} m of subgoals[{j}]'s target for {earlier.object!r}",
-                )
+        _check_footprints(xy, stage.support, scene, hulls, f"{where}.target.position_xy")
+        clash = targets.first_clash(xy, stage.object, stage.support)
+        if clash is not None:
+            raise InvalidTaskError(
+                f"{where}.target.position_xy",
+                f"two objects sent to the same pose: [{xy[0]:g}, {xy[1]:g}] for {stage.object!r} is within "
+                f"{SAME_POSE_DISTANCE:g} m of subgoals[{clash}]'s target for {stages[clash].object!r}",
+            )
+        targets.add(i, xy, stage.object, stage.support)
         stages.append(stage)
     return Task(name=name, task_type=task_type, stages=tuple(stages))
+
+
+class _TargetGrid:
+    """The targets so far, hashed into square cells of half the same-pose distance.
+
+    Two targets closer than ``distance`` lie at most two cells apart in x and in y, so a new
+    target is compared only with those in the 5 x 5 cells around its own: the check of a whole
+    plan takes time linear in its subgoals (the same target repeated lands in one entry).
+    """
+
+    def __init__(self, distance: float) -> None:
+        self.distance = distance
+        self.cell = distance / 2
+        # (support, cell x, cell y) -> {(x, y, object): the first subgoal index with that target}
+        self.cells: defaultdict[tuple[str | None, int, int], dict[tuple[float, float, str], int]] = defaultdict(dict)
+
+    def _key(self, xy: tuple[float, float]) -> tuple[int, int]:
+        return math.floor(xy[0] / self.cell), math.floor(xy[1] / self.cell)
+
+    def add(self, index: int, xy: tuple[float, float], obj: str, support: str | None) -> None:
+        """Record subgoal ``index``'s target (kept once per place and object: the first index)."""
+        cx, cy = self._key(xy)
+        self.cells[(support, cx, cy)].setdefault((xy[0], xy[1], obj), index)
+
+    def first_clash(self, xy: tuple[float, float], obj: str, support: str | None) -> int | None:
+        """The first earlier subgoal sending another object to within ``distance`` of ``xy`` on ``support``."""
+        cx, cy = self._key(xy)
+        best: int | None = None
+        for dx in range(-2, 3):
+            for dy in range(-2, 3):
+                for (x, y, other), j in self.cells.get((support, cx + dx, cy + dy), {}).items():
+                    if other != obj and math.dist(xy, (x, y)) < self.distance and (best is None or j < best):
+                        best = j
+        return best
 
 
 def load_plan_file(path: str | Path, scene: SceneSpec, *, name: str = "plan-file") -> Task:
@@ -287,16 +329,12 @@ def load_plan_file(path: str | Path, scene: SceneSpec, *, name: str = "plan-file
         The validated task.
 
     Raises:
-        InvalidTaskError: with path ``plan`` when the file cannot be read or is not JSON
+        InvalidTaskError: with path ``plan`` when the file cannot be read (missing, a folder, a
+            pipe, over `oc_drake.validation.MAX_INPUT_BYTES` bytes, not UTF-8) or is not JSON
             (``not valid JSON at line L column C``), else as `parse_plan`.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise InvalidTaskError("plan", f"cannot read {str(path)!r}: {e.strerror or e}") from e
-    except UnicodeDecodeError as e:
-        raise InvalidTaskError("plan", f"{str(path)!r} is not UTF-8 text (byte {e.start})") from e
+    text = check.read_text_file(path, "plan", InvalidTaskError)
     try:
         data = json.loads(text)
     except json.JSONDecodeError as e:
