@@ -52,6 +52,7 @@ from oc_drake.planning.goals import (
     robot_state_from_scene,
 )
 from oc_drake.planning.keyframes import KeyframeBuilder
+from oc_drake.planning.locomotion import MAX_WALK_DISTANCE_M
 from oc_drake.planning.skills import SkillPhases
 from oc_drake.planning.supports import check_target_free, support_height
 from oc_drake.reference import Keyframe, Reference, build_reference, hold_reference, transform_reference
@@ -94,8 +95,13 @@ class CfGen:
         The planning itself runs in the frame of the robot's pelvis (its x, y and yaw), and the
         result is moved back to the world: the same scene moved rigidly about z plans the same
         motion, so its contact flow (in the torso-yaw frame) is the same.
+
+        Raises:
+            PlanningError: the goal is malformed or unreachable, or the robot is farther from the
+                object, or the object from the goal, than `MAX_WALK_DISTANCE_M` (checked up front).
         """
         self._check_goal(goal, objects)
+        self._check_distances(robot, objects, goal)
         goal = replace(goal, support_top=self.support_height(goal, objects))
         return self._in_local_frame(robot, objects, goal, lambda r, o, g: self._plan_local(r, o, g, stage=stage))
 
@@ -107,6 +113,7 @@ class CfGen:
         template, from where the robot stands now.
         """
         obj = self._check_goal(goal, objects)
+        self._check_distances(robot, objects, goal)
         goal = replace(goal, support_top=self.support_height(goal, objects))
         if goal.skill in ("carry-box", "relocate-ball") and self.skills.holding(robot, obj):
 
@@ -212,6 +219,20 @@ class CfGen:
         obj = self._geometry(goal, objects)
         check_target_free(self.scene, goal, obj)
         return obj
+
+    def _check_distances(self, robot: RobotState, objects: ObjectStates, goal: Goal) -> None:
+        """Refuse a walk to the object, or a move of it to the goal, longer than `MAX_WALK_DISTANCE_M`."""
+        robot_xy = np.asarray(robot.base_position[:2], dtype=float)
+        object_xy = np.asarray(objects.pose(goal.object)[:2], dtype=float)
+        goal_xy = np.asarray(goal.position[:2], dtype=float)
+        if not np.all(np.isfinite(robot_xy)):
+            raise PlanningError(f"{goal.skill}: non-finite robot position")
+        for what, a, b in (("the robot to the object", robot_xy, object_xy), ("the object to the goal", object_xy, goal_xy)):
+            distance = float(np.linalg.norm(b - a))
+            if distance > MAX_WALK_DISTANCE_M:
+                raise PlanningError(
+                    f"{goal.skill}: {distance:.4g} m from {what} is more than the {MAX_WALK_DISTANCE_M:g} m a plan may cover"
+                )
 
     def _geometry(self, goal: Goal, objects: ObjectStates) -> ObjectGeometry:
         spec = self.scene.object(goal.object)

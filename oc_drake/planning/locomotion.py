@@ -61,6 +61,8 @@ TURN_FIRST_MIN_ANGLE_RAD: float = 0.5
 """Turn toward the path first only when it leaves the heading by more than this, rad."""
 SIDE_STEP_MAX_OFFSET_M: float = 0.3
 """Goals within this forward and lateral offset and with a matching heading are side-stepped, m."""
+MAX_WALK_DISTANCE_M: float = 30.0
+"""The longest walk planned, m: the diagonal of the +-10 m floor is 28.3 m. A longer one is refused up front."""
 
 _EPS = 1e-9
 
@@ -262,11 +264,19 @@ def plan_footsteps(
 
     Returns:
         The steps in order; empty when there is nothing to do.
+
+    Raises:
+        PlanningError: the walk is longer than `MAX_WALK_DISTANCE_M` (checked before any step is planned).
     """
     limits = limits or StepLimits()
-    plan = _StepList(start, limits, ankle_height)
     delta = goal.position - start.position
     distance = float(np.linalg.norm(delta))
+    if distance > MAX_WALK_DISTANCE_M:
+        raise PlanningError(
+            f"walk: {distance:.4g} m from {start.position.tolist()} to {goal.position.tolist()} is longer than the "
+            f"{MAX_WALK_DISTANCE_M:g} m a walk may be"
+        )
+    plan = _StepList(start, limits, ankle_height)
     c, s = math.cos(start.yaw), math.sin(start.yaw)
     forward, lateral = c * delta[0] + s * delta[1], -s * delta[0] + c * delta[1]
     side_step = (
