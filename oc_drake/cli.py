@@ -1,27 +1,97 @@
 """The ``oc-drake`` command line.
 
-A user's mistake ends with exit code 2 and one line ``error: <field>: <reason>`` on stderr,
-never a traceback.
+A user's mistake (a bad flag, scene file or plan file) ends with exit code 2 and one line
+``error: <field>: <reason>`` on stderr, never a traceback. Anything else that goes wrong is a
+bug: it ends with exit code 1 and one line ``error: internal error: <type>: <message>
+(traceback saved to <path>)``, the traceback written to ``traceback.txt`` in the output folder
+when there is one, else to a temporary file.
+
+Output folders (``--out`` of ``plan``, ``run`` and ``demo``) are checked before any work: a
+folder that already holds one of `RUN_FILES` is refused (nothing is overwritten; give a new
+folder), as are an existing file, a symbolic link (never followed, whatever it points to) and a
+path that cannot be created or written. Output files (``layout`` and ``diagram``) may replace a
+regular file, but never a folder or a symbolic link.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
+import stat
 import sys
+import tempfile
+import traceback
 from collections.abc import Sequence
 from pathlib import Path
 
 from oc_drake import __version__
 from oc_drake.errors import OcDrakeError, UsageError
 
+RUN_FILES: tuple[str, ...] = (
+    "plan.npz",
+    "plan.json",
+    "summary.json",
+    "log.mcap",
+    "replay.html",
+    "scene.yaml",
+    "diagram.svg",
+    "diagram.dot",
+    "traceback.txt",
+)
+"""The files ``plan``, ``run`` and ``demo`` write into ``--out``; a folder holding any of them is refused."""
+TRACEBACK_FILE = "traceback.txt"
+"""Where an internal error's traceback goes in the output folder."""
+MAX_SEED = 2**63 - 1
+"""The largest ``--seed`` (seeds are 0 to a 64-bit integer)."""
+MAX_WORD_LENGTH = 40
+"""The longest ``layout word --word``: every letter takes boxes, and a scene holds at most 200 objects."""
+_MAX_MESSAGE = 300
+
+
+def _one_line(text: str, limit: int | None = None) -> str:
+    """``text`` on one line (line breaks become spaces), cut to ``limit`` characters."""
+    line = " ".join(part.strip() for part in text.splitlines() if part.strip())
+    if limit is not None and len(line) > limit:
+        line = line[: limit - 3] + "..."
+    return line
+
+
+def _path(text: str) -> Path:
+    if not text:
+        raise argparse.ArgumentTypeError("expected a path, got ''")
+    if "\0" in text:
+        raise argparse.ArgumentTypeError(f"a path cannot hold a NUL character, got {text!r}")
+    return Path(text)
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text[:40]!r}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"must lie in [0, 2**63 - 1], got {text[:40]}")
+    return value
+
 
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected a number, got {text[:40]!r}") from None
     if not value > 0 or value != value or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text[:40]!r}")
+    return value
+
+
+def _finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text[:40]!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text[:40]!r}")
     return value
 
 
@@ -29,9 +99,9 @@ def _positive_int(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text[:40]!r}") from None
     if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be positive, got {text[:40]!r}")
     return value
 
 
@@ -39,7 +109,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse, but its errors are one line in the project's form (exit code 2)."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"error: {self.prog}: {message}\n")
+        self.exit(2, f"error: {self.prog}: {_one_line(message, _MAX_MESSAGE)}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -59,11 +129,11 @@ def build_parser() -> argparse.ArgumentParser:
             "the G1 standing under PD in a scene (the embedded default, or --scene FILE) for --duration seconds."
         ),
     )
-    demo.add_argument("--seed", type=int, default=0, help="the carry-box scene (default 0)")
+    demo.add_argument("--seed", type=_seed, default=0, help="the carry-box scene (default 0)")
     demo.add_argument("--standing", action="store_true", help="the standing demo instead of the carry")
-    demo.add_argument("--scene", type=Path, help="with --standing: a scene YAML file (see oc_drake/models/scenes/)")
+    demo.add_argument("--scene", type=_path, help="with --standing: a scene YAML file (see oc_drake/models/scenes/)")
     demo.add_argument("--duration", type=_positive_float, help="with --standing: simulated seconds (default 2)")
-    demo.add_argument("--out", type=Path, help="output folder (default runs/<timestamp>-demo)")
+    demo.add_argument("--out", type=_path, help="a new output folder (default runs/<timestamp>-demo)")
     demo.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     plan = sub.add_parser(
@@ -79,16 +149,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     plan.add_argument("--task", choices=list(_SKILLS + _CHAINS), help="a meta-skill or a chaining task (see docs/tasks.md)")
     plan.add_argument(
-        "--plan-file", type=Path, help="a plan JSON (the VLM format, docs/vlm.md), against --scene or the default scene"
+        "--plan-file", type=_path, help="a plan JSON (the VLM format, docs/vlm.md), against --scene or the default scene"
     )
     source = plan.add_mutually_exclusive_group()
-    source.add_argument("--seed", type=int, help="sample a scene and goal for the task from this seed")
-    source.add_argument("--scene", type=Path, help="a scene YAML file")
+    source.add_argument("--seed", type=_seed, help="sample a scene and goal for the task from this seed")
+    source.add_argument("--scene", type=_path, help="a scene YAML file")
     plan.add_argument("--object", help="with --scene: the object to act on (default: the first that suits the skill)")
-    plan.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), help="with --scene: the object's target x, y (m)")
-    plan.add_argument("--yaw", type=float, help="with --scene: the object's target yaw (rad)")
+    plan.add_argument(
+        "--goal", type=_finite_float, nargs=2, metavar=("X", "Y"), help="with --scene: the object's target x, y (m)"
+    )
+    plan.add_argument("--yaw", type=_finite_float, help="with --scene: the object's target yaw (rad)")
     plan.add_argument("--support", help="with --scene: a static prop to place the object on")
-    plan.add_argument("--out", type=Path, required=True, help="output folder")
+    plan.add_argument("--out", type=_path, required=True, help="a new output folder (refused if it holds a run)")
     plan.add_argument("--no-replay", action="store_true", help="skip replay.html")
 
     run = sub.add_parser(
@@ -106,10 +178,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--executor", required=True, choices=["kinematic", "assisted", "policy"], help="what turns plans into motion"
     )
-    run.add_argument("--seed", type=int, required=True, help="the random scene")
+    run.add_argument("--seed", type=_seed, required=True, help="the random scene")
     run.add_argument("--checkpoint", type=Path, help="the exported actor (.pt2) for --executor policy")
     run.add_argument("--duration", type=_positive_float, default=900.0, help="simulated seconds at most (default 900)")
-    run.add_argument("--out", type=Path, required=True, help="output folder")
+    run.add_argument("--out", type=_path, required=True, help="a new output folder (refused if it holds a run)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument(
         "--meshcat", action="store_true", help="draw the physical loop live in Meshcat (prints the URL; runs at real time)"
@@ -131,8 +203,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     diagram.add_argument("--task", default="carry-box", choices=list(_SKILLS + _CHAINS), help="default carry-box")
     diagram.add_argument("--executor", default="assisted", choices=["kinematic", "assisted", "policy"], help="default assisted")
-    diagram.add_argument("--seed", type=int, default=0, help="the random scene (default 0)")
-    diagram.add_argument("--out", type=Path, default=Path("diagram.svg"), help="the SVG to write (default diagram.svg)")
+    diagram.add_argument("--seed", type=_seed, default=0, help="the random scene (default 0)")
+    diagram.add_argument("--out", type=_path, default=Path("diagram.svg"), help="the SVG to write (default diagram.svg)")
 
     layout = sub.add_parser(
         "layout",
@@ -146,9 +218,9 @@ def build_parser() -> argparse.ArgumentParser:
     layout.add_argument("kind", choices=["heart", "word"], help="heart: a heart contour; word: block letters of --word")
     layout.add_argument("--objects", type=_positive_int, help="number of boxes (default: every box of --scene, or 6)")
     layout.add_argument("--word", help="the word to spell (word layouts)")
-    layout.add_argument("--scene", type=Path, help="a scene YAML file whose boxes to arrange")
-    layout.add_argument("--seed", type=int, default=0, help="seed of the generated scene (without --scene)")
-    layout.add_argument("--out", type=Path, default=Path("plan.json"), help="the plan JSON to write (default plan.json)")
+    layout.add_argument("--scene", type=_path, help="a scene YAML file whose boxes to arrange")
+    layout.add_argument("--seed", type=_seed, default=0, help="seed of the generated scene (without --scene)")
+    layout.add_argument("--out", type=_path, default=Path("plan.json"), help="the plan JSON to write (default plan.json)")
 
     bench = sub.add_parser(
         "bench",
@@ -172,10 +244,106 @@ DEMO_MAX_TIME_S = 120.0
 """Simulated seconds the carry demo runs at most."""
 
 
+# ----------------------------------------------------------------------------------------------
+# Output paths: checked before any work, never through a symbolic link
+
+
+def _lstat(path: Path, flag: str) -> os.stat_result | None:
+    """``os.lstat(path)`` (the link itself, not what it points to), ``None`` when nothing is there."""
+    try:
+        return os.lstat(path)
+    except (FileNotFoundError, NotADirectoryError):  # nothing there (under a file, nothing can be)
+        return None
+    except (OSError, ValueError) as e:
+        raise UsageError(flag, f"cannot use {str(path)!r}: {getattr(e, 'strerror', None) or e}") from None
+
+
+def _check_creatable(path: Path, flag: str) -> None:
+    """``path`` does not exist: its nearest existing ancestor must be a folder we may write into."""
+    ancestor = path.parent
+    while not os.path.lexists(ancestor) and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise UsageError(flag, f"cannot create {str(path)!r}: {str(ancestor)!r} is not a folder")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise UsageError(flag, f"cannot create {str(path)!r}: {str(ancestor)!r} is not writable")
+
+
+def check_out_dir(path: Path, flag: str = "--out") -> None:
+    """Refuse an output folder that is a file, a symbolic link, unwritable, or already holds a run.
+
+    A missing folder is fine when it can be created. A folder that holds any of `RUN_FILES`
+    (a run, a plan, or a link or file of one of those names) is refused rather than
+    overwritten: give a new folder.
+
+    Raises:
+        UsageError: naming ``flag`` and the path.
+    """
+    info = _lstat(path, flag)
+    if info is None:
+        _check_creatable(path, flag)
+        return
+    shown = repr(str(path))
+    if stat.S_ISLNK(info.st_mode):
+        raise UsageError(flag, f"{shown} is a symbolic link; give a real folder (links are not followed)")
+    if not stat.S_ISDIR(info.st_mode):
+        raise UsageError(flag, f"{shown} is a file, not a folder")
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise UsageError(flag, f"{shown} is not writable")
+    taken = [name for name in RUN_FILES if os.path.lexists(path / name)]
+    if taken:
+        raise UsageError(flag, f"{shown} already holds a run ({', '.join(taken)}); give a new folder (nothing is overwritten)")
+
+
+def check_out_file(path: Path, flag: str = "--out") -> None:
+    """Refuse an output file that is a folder, a symbolic link or not a regular file, or cannot be created.
+
+    Raises:
+        UsageError: naming ``flag`` and the path.
+    """
+    info = _lstat(path, flag)
+    shown = repr(str(path))
+    if info is None:
+        _check_creatable(path, flag)
+        return
+    if stat.S_ISLNK(info.st_mode):
+        raise UsageError(flag, f"{shown} is a symbolic link; give a real file (links are not followed)")
+    if stat.S_ISDIR(info.st_mode):
+        raise UsageError(flag, f"{shown} is a folder, not a file")
+    if not stat.S_ISREG(info.st_mode):
+        raise UsageError(flag, f"{shown} is not a regular file")
+    if not os.access(path, os.W_OK) or not os.access(path.parent, os.W_OK | os.X_OK):
+        raise UsageError(flag, f"{shown} is not writable")
+
+
+def _make_out_dir(path: Path, flag: str = "--out") -> Path:
+    """Create the checked output folder (and its parents); `UsageError` when the system refuses."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UsageError(flag, f"cannot create {str(path)!r}: {e.strerror or e}") from None
+    info = _lstat(path, flag)
+    if info is None or stat.S_ISLNK(info.st_mode) or not stat.S_ISDIR(info.st_mode):
+        raise UsageError(flag, f"{str(path)!r} is no longer a folder")
+    return path
+
+
+def _new_run_dir(task: str) -> Path:
+    from oc_drake.runs import RUNS_DIR, new_run_dir
+
+    try:
+        return new_run_dir(task)
+    except (OSError, RuntimeError) as e:
+        raise UsageError(
+            "--out", f"cannot create a run folder under {str(RUNS_DIR)!r}: {getattr(e, 'strerror', None) or e}"
+        ) from None
+
+
 def _demo(args: argparse.Namespace) -> int:
     from oc_drake.models.scene import default_scene, load_scene
-    from oc_drake.runs import new_run_dir
 
+    if args.out is not None:
+        check_out_dir(args.out)
     if not args.standing:
         for flag, value in (("--scene", args.scene), ("--duration", args.duration)):
             if value is not None:
@@ -185,7 +353,7 @@ def _demo(args: argparse.Namespace) -> int:
         from oc_drake.tasks.stages import single_skill_task
 
         scene, goal = random_scenario("carry-box", args.seed)
-        out = args.out if args.out is not None else new_run_dir("demo")
+        out = _make_out_dir(args.out) if args.out is not None else _new_run_dir("demo")
         summary = run_task(
             scene,
             single_skill_task(goal),
@@ -208,7 +376,7 @@ def _demo(args: argparse.Namespace) -> int:
     spec = load_scene(args.scene) if args.scene is not None else default_scene()
     from oc_drake.demo import run_demo
 
-    out = args.out if args.out is not None else new_run_dir("demo")
+    out = _make_out_dir(args.out) if args.out is not None else _new_run_dir("demo")
     summary = run_demo(spec, out, duration_s=args.duration, progress=not args.no_progress)
     status = "stood" if summary["success"] else "FELL"
     print(
@@ -241,6 +409,7 @@ _CHAINS = ("stack-boxes", "push-stack", "carry-push", "relocate-kick", "push-rel
 def _plan(args: argparse.Namespace) -> int:
     from oc_drake.models.scene import default_scene, load_scene
 
+    check_out_dir(args.out)
     if args.plan_file is not None:
         if args.task is not None or args.seed is not None:
             raise UsageError("--plan-file", "takes its task from the file; use it with --scene only")
@@ -284,9 +453,15 @@ def _plan_skill(args: argparse.Namespace) -> int:
         except KeyError:
             raise UsageError("--object", f"no object {name!r} in the scene") from None
         if args.goal is not None:
+            from oc_drake.tasks.task import FLOOR_HALF_EXTENT
+
             target = np.array(args.goal, dtype=float)
             if not np.all(np.isfinite(target)):
                 raise UsageError("--goal", f"must be finite, got {args.goal}")
+            if np.any(np.abs(target) > FLOOR_HALF_EXTENT):
+                raise UsageError(
+                    "--goal", f"[{target[0]:g}, {target[1]:g}] is outside the floor (|x|, |y| <= {FLOOR_HALF_EXTENT:g} m)"
+                )
         else:
             # Default: 1 m to the left of the object as the robot sees it (2.5 m ahead for a kick).
             p = np.array(obj.pose.position[:2])
@@ -327,8 +502,7 @@ def _write_plan(args: argparse.Namespace, scene, reference, name: str, extra: di
     from oc_drake.planning.output import kinematic_replay, write_plan_npz
     from oc_drake.runs import write_json, write_scene
 
-    out = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    out = _make_out_dir(args.out)
     write_plan_npz(out / "plan.npz", reference)
     write_scene(out / "scene.yaml", scene)
     phases = [reference.phase_names[i] for i in reference.phase[np.r_[True, reference.phase[1:] != reference.phase[:-1]]]]
@@ -364,7 +538,10 @@ def _diagram(args: argparse.Namespace) -> int:
 
     if args.out.suffix != ".svg":
         raise UsageError("--out", f"must end in .svg, got {str(args.out)!r}")
+    check_out_file(args.out)
+    check_out_file(args.out.with_suffix(".dot"))
     scene, task = _scenario(args)
+    _make_out_dir(args.out.parent)
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "log.mcap"  # the logger is part of the loop a run builds
         if args.executor == "kinematic":
@@ -383,6 +560,9 @@ def _diagram(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.checkpoint is not None and args.executor != "policy":
+        raise UsageError("--checkpoint", f"goes with --executor policy; the {args.executor} executor reads no policy")
+    check_out_dir(args.out)
     from oc_drake.run import run_task
 
     scene, task = _scenario(args)
@@ -394,6 +574,7 @@ def _run(args: argparse.Namespace) -> int:
 
         meshcat = StartMeshcat()
         print(f"Meshcat: {meshcat.web_url()}")
+    _make_out_dir(args.out)
     summary = run_task(
         scene,
         task,
@@ -427,28 +608,71 @@ def _layout(args: argparse.Namespace) -> int:
         raise UsageError("--word", "a word layout needs --word")
     if args.kind == "heart" and args.word:
         raise UsageError("--word", "goes with the word layout")
+    if args.word is not None and len(args.word) > MAX_WORD_LENGTH:
+        raise UsageError("--word", f"holds {len(args.word)} characters, more than the {MAX_WORD_LENGTH} a layout spells")
+    check_out_file(args.out)
     if args.scene is not None:
         scene = load_scene(args.scene)
         n = args.objects
     else:
+        check_out_file(args.out.parent / "scene.yaml")
         count = args.objects or (len(args.word.replace(" ", "")) * 2 if args.word else 6)
-        scene = layout_scene(count, seed=args.seed)
+        try:
+            scene = layout_scene(count, seed=args.seed)
+        except ValueError as e:
+            raise UsageError("--objects", str(e)) from None
         n = None
-        args.out.parent.mkdir(parents=True, exist_ok=True)
+        _make_out_dir(args.out.parent)
         write_scene(args.out.parent / "scene.yaml", scene)
     try:
         plan = layout_plan(args.kind, scene, n=n, word=args.word)
     except ValueError as e:
         raise UsageError(f"layout {args.kind}", str(e)) from None
-    args.out.parent.mkdir(parents=True, exist_ok=True)
+    _make_out_dir(args.out.parent)
     args.out.write_text(json.dumps(plan, indent=2) + "\n")
     where = "" if args.scene is not None else f" (scene: {args.out.parent / 'scene.yaml'})"
     print(f"wrote {args.out}: {len(plan['subgoals'])} targets{where}")
     return 0
 
 
+def _save_traceback(args: argparse.Namespace) -> str:
+    """Write the current exception's traceback to the output folder (when it is one) or a temporary file; its path."""
+    text = traceback.format_exc()
+    out = getattr(args, "out", None)
+    if args.command in ("plan", "run", "demo") and isinstance(out, Path):
+        info = _lstat_or_none(out)
+        if info is not None and stat.S_ISDIR(info.st_mode):
+            path = out / TRACEBACK_FILE
+            try:
+                fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o644)
+                with os.fdopen(fd, "w", encoding="utf-8") as f:
+                    f.write(text)
+                return str(path)
+            except OSError:
+                pass  # a traceback.txt already there, or no room: a temporary file instead
+    try:
+        fd, name = tempfile.mkstemp(prefix="oc-drake-", suffix="-traceback.txt")
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        return name
+    except OSError as e:
+        return f"nowhere: {e.strerror or e}"
+
+
+def _lstat_or_none(path: Path) -> os.stat_result | None:
+    try:
+        return os.lstat(path)
+    except (OSError, ValueError):
+        return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``oc-drake``; returns the exit code."""
+    """Entry point of ``oc-drake``; returns the exit code.
+
+    0 on success (1 when a run or the standing demo fails its task), 2 on a user's mistake
+    (one line ``error: <field>: <reason>``), 1 on an internal error (one line ``error: internal
+    error: <type>: <message> (traceback saved to <path>)``).
+    """
     args = build_parser().parse_args(argv)
     try:
         if args.command == "demo":
@@ -464,8 +688,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "diagram":
             return _diagram(args)
     except OcDrakeError as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {_one_line(str(e))}", file=sys.stderr)
         return 2
+    except Exception as e:
+        where = _save_traceback(args)
+        message = _one_line(str(e), _MAX_MESSAGE)
+        print(f"error: internal error: {type(e).__name__}: {message} (traceback saved to {where})", file=sys.stderr)
+        return 1
     raise AssertionError(f"unhandled command {args.command}")  # pragma: no cover - argparse guarantees one
 
 
