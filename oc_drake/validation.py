@@ -223,7 +223,7 @@ def read_text_file(path: str | Path, where: str, error: ErrorType, *, max_bytes:
         raise error(where, f"{shown} is not UTF-8 text (byte {e.start})") from None
 
 
-def bounded_data(value: Any, where: str, error: ErrorType, *, max_values: int, max_depth: int) -> None:
+def bounded_data(value: Any, where: str, error: ErrorType, *, max_values: int, max_depth: int, subject: str = "the data") -> None:
     """Refuse decoded data (YAML, JSON) that expands to too many values, nests too deeply or contains itself.
 
     A YAML alias shares one object between several places, so ten lines can stand for a tree of
@@ -237,13 +237,14 @@ def bounded_data(value: Any, where: str, error: ErrorType, *, max_values: int, m
         error: the parser's error class.
         max_values: the most values (containers and scalars, counted as expanded) accepted.
         max_depth: the deepest nesting accepted (a scalar at the top is depth 0).
+        subject: how the reason names the data (a file's path, quoted).
 
     Raises:
         OcDrakeError: (as ``error(where, reason)``) over either bound, or for a container that
             contains itself (an alias inside its own anchor).
     """
-    too_many = f"expands to more than {max_values} values (YAML aliases repeat their anchors)"
-    too_deep = f"nests deeper than {max_depth} levels"
+    too_many = f"{subject} expands to more than {max_values} values (YAML aliases repeat their anchors)"
+    too_deep = f"{subject} nests deeper than {max_depth} levels"
     if not _is_container(value):
         return
     if max_values < 1:
@@ -270,7 +271,7 @@ def bounded_data(value: Any, where: str, error: ErrorType, *, max_values: int, m
         elif id(kid) in finished:
             frame.add(*finished[id(kid)])
         elif any(f.node is kid for f in stack):
-            raise error(where, "contains itself (a YAML alias inside its own anchor)")
+            raise error(where, f"{subject} contains itself (a YAML alias inside its own anchor)")
         else:
             keep.append(kid)
             stack.append(_Frame(kid, frame.level + 1))

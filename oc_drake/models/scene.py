@@ -351,8 +351,9 @@ def parse_scene_yaml(text: str, *, name: str = "scene", source: str = "the scene
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise InvalidSceneError("scene", f"{source} is not valid YAML{where}") from None
     except (ValueError, TypeError, OverflowError, RecursionError) as e:  # a value PyYAML's constructors cannot build
-        raise InvalidSceneError("scene", f"{source} holds a value YAML cannot read ({check.show(str(e))})") from None
-    check.bounded_data(data, "scene", InvalidSceneError, max_values=MAX_YAML_VALUES, max_depth=MAX_YAML_DEPTH)
+        reason = str(e) if len(str(e)) <= 60 else str(e)[:57] + "..."
+        raise InvalidSceneError("scene", f"{source} holds a value YAML cannot read ({reason})") from None
+    check.bounded_data(data, "scene", InvalidSceneError, max_values=MAX_YAML_VALUES, max_depth=MAX_YAML_DEPTH, subject=source)
     return scene_from_dict(data, name=name)
 
 

@@ -342,7 +342,8 @@ def load_plan_file(path: str | Path, scene: SceneSpec, *, name: str = "plan-file
     except RecursionError as e:
         raise InvalidTaskError("plan", f"{str(path)!r} is nested too deeply to read") from e
     except ValueError as e:  # e.g. an integer literal beyond Python's digit limit
-        raise InvalidTaskError("plan", f"{str(path)!r} is not readable JSON: {e}") from e
+        reason = str(e) if len(str(e)) <= 60 else str(e)[:57] + "..."
+        raise InvalidTaskError("plan", f"{str(path)!r} is not readable JSON: {reason}") from e
     return parse_plan(data, scene, name=name)
 
 
