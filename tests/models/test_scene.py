@@ -136,3 +136,39 @@ def test_robot_starts_with_soles_on_the_floor():
     corners = p[:, None] + np.einsum("bij,kj->bki", R, sole_points_in_foot())
     assert corners[..., 2].min() == pytest.approx(0.0, abs=1e-12)
     assert pose.position[2] == pytest.approx(g1.NOMINAL_PELVIS_HEIGHT["knees_bent"], abs=0.01)
+
+
+def test_the_loader_is_libyaml_where_installed_and_reads_1e9_as_a_number():
+    import yaml
+
+    from oc_drake.models.scene import SceneLoader
+
+    if hasattr(yaml, "CSafeLoader"):
+        assert issubclass(SceneLoader, yaml.CSafeLoader)
+    assert issubclass(SceneLoader, yaml.constructor.SafeConstructor)  # no Python objects built from tags
+    assert not issubclass(SceneLoader, yaml.constructor.FullConstructor)
+    text = "[1e9, 1E9, -2e-3, 1.0e9, .5e1, 1_0e1, 1.5, 1e, e9, 0x10, 1e9x]"
+    assert yaml.load(text, Loader=SceneLoader) == [1e9, 1e9, -2e-3, 1e9, 5.0, 100.0, 1.5, "1e", "e9", 16, "1e9x"]  # noqa: S506
+    assert yaml.safe_load("[1e9]") == ["1e9"]  # PyYAML's own loader is left as it was
+
+
+def test_a_files_name_is_the_default_and_an_explicit_name_is_checked(tmp_path):
+    path = tmp_path / "my scene.yaml"
+    path.write_text("objects: []\n")
+    assert load_scene(path).name == "my scene"
+    path.write_text("name: my scene\n")
+    with pytest.raises(InvalidSceneError, match="name: expected a name of letters"):
+        load_scene(path)
+
+
+def test_a_scene_file_is_read_bounded(tmp_path):
+    from oc_drake.validation import MAX_INPUT_BYTES
+
+    path = tmp_path / "s.yaml"
+    path.write_text("name: ok\n" + "#" * (MAX_INPUT_BYTES - 9))
+    assert path.stat().st_size == MAX_INPUT_BYTES and load_scene(path).name == "ok"
+    path.write_text("name: ok\n" + "#" * (MAX_INPUT_BYTES - 8))
+    with pytest.raises(InvalidSceneError, match="holds more than 1000000 bytes"):
+        load_scene(path)
+    with pytest.raises(InvalidSceneError, match="it is a folder, not a file"):
+        load_scene(tmp_path)

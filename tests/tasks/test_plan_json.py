@@ -706,3 +706,90 @@ def test_odd_unknown_keys_get_a_readable_path(where, path):
     with pytest.raises(InvalidTaskError) as e:
         parse_plan(_with(where, 1), SCENE)
     assert e.value.path == path
+
+
+# ----------------------------------------------------------------------------------------------
+# Bounds: the number of subgoals, and the same-pose check against a quadratic reference
+
+_BOXES = scene_from_dict(
+    {
+        "objects": [
+            {
+                "name": f"b{k}",
+                "kind": "box",
+                "size": [0.3, 0.3, 0.3],
+                "pose": {"position": [1.0 + 0.4 * (k % 20), -2.0 + 0.4 * (k // 20), 0.15]},
+            }
+            for k in range(200)
+        ]
+    }
+)
+
+
+def _first_same_pose_clash(targets: list[tuple[str, tuple[float, float]]]) -> tuple[int, int] | None:
+    """(i, j): the first subgoal i sending another object within SAME_POSE_DISTANCE of subgoal j's target (j the first)."""
+    from oc_drake.tasks.plan_json import SAME_POSE_DISTANCE
+
+    for i, (obj, xy) in enumerate(targets):
+        for j in range(i):
+            if targets[j][0] != obj and math.dist(xy, targets[j][1]) < SAME_POSE_DISTANCE:
+                return i, j
+    return None
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.sampled_from(["b0", "b1", "b2"]), st.tuples(st.floats(-4.0, -3.8), st.floats(2.0, 2.2))),
+        min_size=1,
+        max_size=12,
+    )
+)
+def test_the_same_pose_check_agrees_with_comparing_every_pair(targets):
+    plan = {
+        "task_type": "spatial_rearrangement",
+        "subgoals": [
+            {"object_id": obj, "skill": "pick_place", "target": {"type": "pose", "position_xy": list(xy)}} for obj, xy in targets
+        ],
+    }
+    expected = _first_same_pose_clash(targets)
+    if expected is None:
+        assert len(parse_plan(plan, _BOXES).stages) == len(targets)
+        return
+    i, j = expected
+    with pytest.raises(InvalidTaskError) as e:
+        parse_plan(plan, _BOXES)
+    assert e.value.path == f"subgoals[{i}].target.position_xy"
+    assert f"of subgoals[{j}]'s target for {targets[j][0]!r}" in e.value.reason
+
+
+def test_a_plan_of_the_most_subgoals_parses_quickly_and_one_more_is_refused():
+    import time
+
+    from oc_drake.tasks.plan_json import MAX_SUBGOALS
+
+    subgoals = [
+        {
+            "object_id": f"b{k}",
+            "skill": "pick_place",
+            "target": {"type": "pose", "position_xy": [-1.0 - 0.06 * (k % 40), -3.0 + 0.5 * (k // 40)]},
+        }
+        for k in range(MAX_SUBGOALS)
+    ]
+    start = time.perf_counter()
+    assert len(parse_plan({"task_type": "spatial_rearrangement", "subgoals": subgoals}, _BOXES).stages) == 200
+    assert time.perf_counter() - start < 2.0
+    with pytest.raises(InvalidTaskError) as e:
+        parse_plan({"task_type": "spatial_rearrangement", "subgoals": [*subgoals, subgoals[0]]}, _BOXES)
+    assert str(e.value) == "subgoals: holds 201 subgoals, more than the 200 a plan may hold"
+
+
+def test_a_plan_file_over_1_mb_is_refused_unread(tmp_path):
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps(VALID) + " " * 1_000_000)
+    with pytest.raises(InvalidTaskError) as e:
+        load_plan_file(path, SCENE)
+    assert (
+        e.value.path == "plan"
+        and e.value.reason == f"{str(path)!r} holds more than 1000000 bytes, the most an input file may hold"
+    )
