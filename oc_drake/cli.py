@@ -44,6 +44,8 @@ TRACEBACK_FILE = "traceback.txt"
 """Where an internal error's traceback goes in the output folder."""
 MAX_SEED = 2**63 - 1
 """The largest ``--seed`` (seeds are 0 to a 64-bit integer)."""
+MAX_DURATION_S = 3600.0
+"""The longest ``--duration``, simulated s (a run's default is 900 s)."""
 MAX_WORD_LENGTH = 40
 """The longest ``layout word --word``: every letter takes boxes, and a scene holds at most 200 objects."""
 _MAX_MESSAGE = 300
@@ -82,6 +84,13 @@ def _positive_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number, got {text[:40]!r}") from None
     if not value > 0 or value != value or value == float("inf"):
         raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text[:40]!r}")
+    return value
+
+
+def _duration(text: str) -> float:
+    value = _positive_float(text)
+    if value > MAX_DURATION_S:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_DURATION_S:g} s, got {text[:40]!r}")
     return value
 
 
@@ -132,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--seed", type=_seed, default=0, help="the carry-box scene (default 0)")
     demo.add_argument("--standing", action="store_true", help="the standing demo instead of the carry")
     demo.add_argument("--scene", type=_path, help="with --standing: a scene YAML file (see oc_drake/models/scenes/)")
-    demo.add_argument("--duration", type=_positive_float, help="with --standing: simulated seconds (default 2)")
+    demo.add_argument("--duration", type=_duration, help="with --standing: simulated seconds (default 2)")
     demo.add_argument("--out", type=_path, help="a new output folder (default runs/<timestamp>-demo)")
     demo.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -180,7 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--seed", type=_seed, required=True, help="the random scene")
     run.add_argument("--checkpoint", type=Path, help="the exported actor (.pt2) for --executor policy")
-    run.add_argument("--duration", type=_positive_float, default=900.0, help="simulated seconds at most (default 900)")
+    run.add_argument("--duration", type=_duration, default=900.0, help="simulated seconds at most (default 900, at most 3600)")
     run.add_argument("--out", type=_path, required=True, help="a new output folder (refused if it holds a run)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument(

@@ -230,6 +230,8 @@ FLAGS: list[tuple[str, list[str], str]] = [
     ("layout --objects 10**6", ["layout", "heart", "--objects", "1000000", "--out", "S/l.json"], "error: --objects: n = 1000000 boxes do not fit"),
     ("layout --word of 1000 letters", ["layout", "word", "--word", "A" * 1000, "--out", "S/l.json"],
      "error: --word: holds 1000 characters, more than the 40"),
+    ("run --duration 1e300", [*KIN, "--duration", "1e300", "--out", "S/o"], "error: oc-drake run: argument --duration: must be at most 3600 s"),
+    ("demo --duration inf", ["demo", "--standing", "--duration", "inf"], "error: oc-drake demo: argument --duration: must be a positive finite"),
     ("a line break in an argument", ["plan", *SEED_RUN, "--out", "S/o", "x\ny"], "error: oc-drake: unrecognized arguments: x y"),
 ]  # fmt: skip
 
