@@ -48,7 +48,8 @@ MAX_DURATION_S = 3600.0
 """The longest ``--duration``, simulated s (a run's default is 900 s)."""
 MAX_WORD_LENGTH = 40
 """The longest ``layout word --word``: every letter takes boxes, and a scene holds at most 200 objects."""
-_MAX_MESSAGE = 300
+_MAX_MESSAGE = 300  # an internal error's message
+_MAX_USER_MESSAGE = 2000  # a user error's message (it may name a long path)
 
 
 def _one_line(text: str, limit: int | None = None) -> str:
@@ -118,7 +119,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse, but its errors are one line in the project's form (exit code 2)."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"error: {self.prog}: {_one_line(message, _MAX_MESSAGE)}\n")
+        self.exit(2, f"error: {self.prog}: {_one_line(message, _MAX_USER_MESSAGE)}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -697,7 +698,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "diagram":
             return _diagram(args)
     except OcDrakeError as e:
-        print(f"error: {_one_line(str(e))}", file=sys.stderr)
+        print(f"error: {_one_line(str(e), _MAX_USER_MESSAGE)}", file=sys.stderr)
         return 2
     except Exception as e:
         where = _save_traceback(args)
