@@ -22,6 +22,7 @@ PURE = (
     "oc_drake.kinematics",
     "oc_drake.models.g1",
     "oc_drake.models.objects",
+    "oc_drake.models.plausibility",
     "oc_drake.models.scene",
     "oc_drake.monitor",
     "oc_drake.observation",
