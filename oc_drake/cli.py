@@ -573,7 +573,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.checkpoint is not None and args.executor != "policy":
         raise UsageError("--checkpoint", f"goes with --executor policy; the {args.executor} executor reads no policy")
     check_out_dir(args.out)
-    from oc_drake.run import run_task
+    from oc_drake.run import load_checkpoint, run_task
 
     scene, task = _scenario(args)
     meshcat = None
@@ -584,6 +584,7 @@ def _run(args: argparse.Namespace) -> int:
 
         meshcat = StartMeshcat()
         print(f"Meshcat: {meshcat.web_url()}")
+    policy = load_checkpoint(args.checkpoint) if args.executor == "policy" else None  # before anything is written
     _make_out_dir(args.out)
     summary = run_task(
         scene,
@@ -591,7 +592,7 @@ def _run(args: argparse.Namespace) -> int:
         executor=args.executor,
         out_dir=args.out,
         seed=args.seed,
-        checkpoint=args.checkpoint,
+        checkpoint=policy,
         max_time_s=args.duration,
         progress=not args.no_progress,
         meshcat=meshcat,

@@ -11,7 +11,7 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
@@ -43,6 +43,9 @@ from oc_drake.tasks.stages import REST_WINDOW_S, objects_at_rest, robot_upright
 from oc_drake.tasks.task import Task
 from oc_drake.timing import CONTROL_PERIOD_S
 
+if TYPE_CHECKING:
+    from oc_drake.policy.onnx_policy import OnnxPolicy
+
 EXECUTORS = ("kinematic", "assisted", "policy")
 PHYSICAL_EXECUTORS = ("assisted", "policy")
 SETTLE_S = 0.5
@@ -59,6 +62,24 @@ def final_object_error(task: Task, objects_names: tuple[str, ...], poses: np.nda
     return max(float(np.linalg.norm(poses[objects_names.index(name), :2] - np.asarray(xy))) for name, xy in last.items())
 
 
+def load_checkpoint(checkpoint: Path | None) -> OnnxPolicy:
+    """The policy file ``checkpoint`` loaded for the policy executor (nothing in it runs: `load_policy`).
+
+    Raises:
+        UsageError: for ``--checkpoint``: no file given, or one that is not a policy the executor runs
+            (the loader's `InvalidPolicyError` as its cause).
+    """
+    from oc_drake.errors import InvalidPolicyError
+    from oc_drake.policy.onnx_policy import load_policy
+
+    if checkpoint is None:
+        raise UsageError("--checkpoint", "the policy executor needs a policy file (.onnx, oc_drake.policy.model.export_onnx)")
+    try:
+        return load_policy(checkpoint)
+    except InvalidPolicyError as e:
+        raise UsageError("--checkpoint", str(e)) from e
+
+
 def run_task(
     scene: SceneSpec,
     task: Task,
@@ -66,7 +87,7 @@ def run_task(
     executor: str,
     out_dir: Path,
     seed: int | None = None,
-    checkpoint: Path | None = None,
+    checkpoint: Path | OnnxPolicy | None = None,
     max_time_s: float = 900.0,
     progress: bool = True,
     meshcat: Any = None,
@@ -87,9 +108,9 @@ def run_task(
         executor: ``kinematic``, ``assisted`` or ``policy``.
         out_dir: where the files go (made if missing).
         seed: the scene's seed (recorded; it also seeds ``disturb offset``).
-        checkpoint: the policy file (``policy``: ONNX, `oc_drake.policy.model.export_onnx`); one that is
-            not a policy the executor runs raises `UsageError` for ``--checkpoint`` (from the loader's
-            `InvalidPolicyError`).
+        checkpoint: the policy file (``policy``: ONNX, `oc_drake.policy.model.export_onnx`), or the policy
+            already loaded (`load_checkpoint`); a file that is not a policy the executor runs raises
+            `UsageError` for ``--checkpoint`` (from the loader's `InvalidPolicyError`).
         max_time_s: simulated time at most, s.
         progress: show a progress bar over simulated time.
         meshcat: a `pydrake.geometry.Meshcat` to draw the physical loop in, live (run at real time), or ``None``.
@@ -100,15 +121,9 @@ def run_task(
         raise UsageError("--executor", f"unknown executor {executor!r} (known: {', '.join(EXECUTORS)})")
     policy = None
     if executor == "policy":
-        from oc_drake.errors import InvalidPolicyError
-        from oc_drake.policy.onnx_policy import load_policy
+        from oc_drake.policy.onnx_policy import OnnxPolicy
 
-        if checkpoint is None:
-            raise UsageError("--checkpoint", "the policy executor needs a policy file (.onnx, oc_drake.policy.model.export_onnx)")
-        try:
-            policy = load_policy(checkpoint)
-        except InvalidPolicyError as e:
-            raise UsageError("--checkpoint", str(e)) from e
+        policy = checkpoint if isinstance(checkpoint, OnnxPolicy) else load_checkpoint(checkpoint)
     if disturb is not None and disturb not in DISTURBANCES:
         raise UsageError("--disturb", f"unknown disturbance {disturb!r} (known: {', '.join(DISTURBANCES)})")
     if meshcat is not None and executor not in PHYSICAL_EXECUTORS:
