@@ -14,9 +14,8 @@
   an object inside a static prop (or a prop inside another), by more than `OVERLAP_TOLERANCE_M`.
   Objects are compared by their primitives (`oc_drake.models.objects.object_primitives`), so a
   box resting on a table, a ball lying in a basket or a box beneath a shelf's board is fine; a
-  box sunk into a table is not. Two movable objects are not compared (``movable_pairs=False``):
-  free bodies that start interpenetrating are pushed apart by the physics, and the chaining
-  generator's ``stack-boxes`` scenes start so on some seeds (docs/models.md).
+  box sunk into a table is not. Two movable objects inside each other are refused too (the
+  physics would fling them apart at the first step); ``movable_pairs=False`` leaves them alone.
 
 The bounds are wide of every generated scene (`oc_drake.planning.scenarios`,
 `oc_drake.tasks.chains`, `oc_drake.tasks.layouts`) and every shipped scene; docs/models.md lists
@@ -203,7 +202,7 @@ def _check_robot(spec: SceneSpec) -> None:
         _in_range(robot.base_height, BASE_HEIGHT_RANGE_M, "robot.base_height", "pelvis height", "m")
 
 
-def check_plausible(spec: SceneSpec, *, movable_pairs: bool = False) -> None:
+def check_plausible(spec: SceneSpec, *, movable_pairs: bool = True) -> None:
     """Refuse a scene that is physically implausible (see the module docstring for every bound).
 
     Args:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from oc_drake.errors import InvalidSceneError
 from oc_drake.models.scene import SceneSpec, scene_from_dict
 from oc_drake.planning.scenarios import ball_object, box_object, pose_dict
 from oc_drake.tasks.task import DEFAULT_POSE_TOLERANCE, DEFAULT_REGION_RADIUS, Stage, Target, Task
@@ -18,11 +19,30 @@ from oc_drake.tasks.task import DEFAULT_POSE_TOLERANCE, DEFAULT_REGION_RADIUS, S
 CHAIN_TASKS: tuple[str, ...] = ("stack-boxes", "push-stack", "carry-push", "relocate-kick", "push-relocate")
 
 
+MAX_DRAWS = 50
+"""Draws of a chaining scene at most before its generator gives up (a draw is redrawn when objects overlap)."""
+
+
 def chain_scenario(name: str, seed: int) -> tuple[SceneSpec, Task]:
-    """A random scene and the task ``name`` in it, reproducible from ``seed``."""
+    """A random scene and the task ``name`` in it, reproducible from ``seed``.
+
+    The first draw comes from ``default_rng(seed)``; a draw whose objects start inside each other
+    (`oc_drake.models.scene.validate_scene` refuses it) is redrawn from ``default_rng([seed, k])``,
+    ``k = 1, 2, ...``, so a seed whose first draw is sound gives the same scene as it always did.
+    """
     if name not in CHAIN_TASKS:
         raise KeyError(name)
-    rng = np.random.default_rng(seed)
+    error: InvalidSceneError | None = None
+    for k in range(MAX_DRAWS):
+        try:
+            return _draw(name, seed, np.random.default_rng(seed if k == 0 else [seed, k]))
+        except InvalidSceneError as e:
+            error = e
+    raise InvalidSceneError("seed", f"no sound {name} scene in {MAX_DRAWS} draws from seed {seed}: {error}")
+
+
+def _draw(name: str, seed: int, rng: np.random.Generator) -> tuple[SceneSpec, Task]:
+    """One draw of the scene and task ``name``."""
     yaw = float(rng.uniform(-0.4, 0.4))
     ahead = np.array([np.cos(yaw), np.sin(yaw)])
     left = np.array([-ahead[1], ahead[0]])

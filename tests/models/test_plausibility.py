@@ -137,12 +137,20 @@ def test_a_ball_in_a_basket_and_a_box_under_a_shelf_are_fine_a_ball_through_its_
         scene_from_dict({"objects": [shelf, wide]})
 
 
-def test_two_movable_objects_are_compared_only_when_asked():
+def test_two_movable_objects_inside_each_other_are_refused():
     a = {"name": "a", "kind": "box", "size": [0.3, 0.3, 0.3], "pose": {"position": [2.0, 0.0, 0.15]}}
     b = {"name": "b", "kind": "box", "size": [0.3, 0.3, 0.3], "pose": {"position": [2.1, 0.0, 0.15]}}
-    scene = scene_from_dict({"objects": [a, b]})
     with pytest.raises(InvalidSceneError, match=r"objects\[1\]\.pose\.position: 'b' starts inside 'a', 0.200 m deep"):
-        check_plausible(scene, movable_pairs=True)
+        scene_from_dict({"objects": [a, b]})
+    on_top = {**b, "pose": {"position": [2.0, 0.0, 0.45]}}  # resting on it is fine
+    check_plausible(scene_from_dict({"objects": [a, on_top]}))
+    spec = scene_from_dict({"objects": [a, {**b, "pose": {"position": [2.5, 0.0, 0.15]}}]})
+    from dataclasses import replace
+
+    overlapping = replace(
+        spec, objects=(spec.objects[0], replace(spec.objects[1], pose=replace(spec.objects[1].pose, position=(2.1, 0.0, 0.15))))
+    )
+    check_plausible(overlapping, movable_pairs=False)  # asked to leave movable pairs alone
 
 
 def test_the_object_limit_and_a_full_scene_is_quick():
