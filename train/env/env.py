@@ -1,0 +1,575 @@
+"""`TrackingEnv`: the CF-Track training env over a `PhysicsBackend`, rsl-rl style.
+
+Each policy step (50 Hz, `oc_drake.timing.CONTROL_PERIOD_S`) the env maps the actions to PD
+targets (`oc_drake.actions.joint_targets`, absolute or residual), steps the physics
+`oc_drake.timing.SUBSTEPS` times (with the assist's pelvis wrench per physics step when it is
+on, scaled per world: the curriculum), reads the state back, checks terminations, computes
+the reward (a pluggable function), resets the worlds that are done (a new `Episode` from
+the `EpisodeSource`) and builds the observations through the shared cores
+(`oc_drake.observation`, `oc_drake.contact_flow`): the same vectors the Drake diagram builds.
+
+The timing copies a MuJoCo decimation loop: the action computed from the state at tick ``k``
+drives the 4 physics steps from ``k`` to ``k + 1``; the observation at ``k + 1`` is built from
+the state then and the reference frame ``k + 1``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from oc_drake.actions import ACTION_MODES, joint_targets
+from oc_drake.adapters import MujocoRobotAdapter
+from oc_drake.assist import AssistGains
+from oc_drake.contact_flow import FlowTargets, sample_flow_vector, torso_pose
+from oc_drake.models import g1
+from oc_drake.models.mujoco_builder import BASE_JOINT
+from oc_drake.observation import (
+    FRAME_OBS_SIZE,
+    HISTORY,
+    ObjectPose,
+    ObservationSpec,
+    critic_extras,
+    frame_observation,
+    policy_observation,
+    push_history,
+)
+from oc_drake.spatial import quat_to_rotation
+from oc_drake.state import BodyPoses, RobotState
+from oc_drake.timing import CONTROL_PERIOD_S, PHYSICS_TIME_STEP_S, SUBSTEPS
+from train.env.amp import AMP_FRAME_SIZE, AMP_HISTORY, amp_frame
+from train.env.assist import assist_xfrc, pelvis_wrench_batch
+from train.env.backend import PhysicsBackend
+from train.env.episodes import Episode, EpisodeSource
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+_CONTACT_COLUMNS = slice(45, 49)
+"""The contact flags in a `FlowTargets` frame (after the 5 bodies' 9 values)."""
+
+
+@dataclass(frozen=True)
+class StepData:
+    """What a reward function sees after a policy step, before any reset (N worlds).
+
+    Attributes:
+        state: the robot now (fields (N, ...), `oc_drake.state.RobotState` conventions).
+        bodies: world poses of `g1.TRACKED_BODIES` now: positions (N, 5, 3), rotations (N, 5, 3, 3).
+        previous_body_positions: (N, 5, 3) the same bodies' positions one policy step earlier, m
+            (finite differences give their velocities, e.g. for a foot-slip penalty).
+        reference_frame: (N, 49) the reference at the new tick in the `oc_drake.contact_flow`
+            frame layout, world frame: per tracked body its position (m) and 6D rotation, then the
+            4 contact flags.
+        reference_joint_positions: (N, 29) the reference's joints at the new tick, rad.
+        reference_pelvis: (N, 13) the reference's pelvis position, quaternion, linear and angular velocity.
+        object_pose: (N, 7) the active object's position and quaternion (identity where there is none).
+        object_reference: (N, 7) its reference pose at the new tick.
+        object_present: (N,) 1.0 where there is an active object.
+        contacts: (N, 4) measured contact flags during the last physics step.
+        actuator_force: (N, 29) actuator forces during the last physics step, N m.
+        action: (N, 29) the action just applied.
+        last_action: (N, 29) the action before it (zeros after a reset).
+        joint_targets: (N, 29) the PD targets the action gave, rad.
+        joint_limits: ((29,), (29,)) lower and upper joint limits, rad.
+        dt: the policy step, s.
+    """
+
+    state: RobotState
+    bodies: BodyPoses
+    previous_body_positions: FloatArray
+    reference_frame: FloatArray
+    reference_joint_positions: FloatArray
+    reference_pelvis: FloatArray
+    object_pose: FloatArray
+    object_reference: FloatArray
+    object_present: FloatArray
+    contacts: FloatArray
+    actuator_force: FloatArray
+    action: FloatArray
+    last_action: FloatArray
+    joint_targets: FloatArray
+    joint_limits: tuple[FloatArray, FloatArray]
+    dt: float
+
+
+RewardFn = Callable[[StepData], FloatArray]
+"""``reward(step) -> (N,)`` the reward of each world for the step just taken."""
+
+
+def placeholder_alive_reward(step: StepData) -> FloatArray:
+    """(N,) 1.0 for every world: a stand-in until the CF-Track reward terms are plugged in."""
+    return np.ones(len(step.action))
+
+
+class DomainRandomization(Protocol):
+    """Hooks for domain randomization (the samplers live elsewhere)."""
+
+    def on_reset(self, backend: PhysicsBackend, worlds: IntArray, rng: np.random.Generator) -> None:
+        """Before worlds ``worlds`` start a new episode: set their model parameters (`PhysicsBackend.set_model_field`)."""
+        ...
+
+    def on_step(self, backend: PhysicsBackend, episode_ticks: NDArray[np.int64], rng: np.random.Generator) -> None:
+        """After each policy step's physics, before the state is read: e.g. pushes (`PhysicsBackend.set_qvel`)."""
+        ...
+
+
+@dataclass(frozen=True)
+class TerminationConfig:
+    """When an episode ends early (a failure) or is cut (a time-out).
+
+    Attributes:
+        max_pelvis_height_error: a fall when the pelvis height is further than this from the
+            reference's, m.
+        max_tilt: a fall when the pelvis's z axis leans further than this from the vertical, rad.
+        max_object_distance: a failure when the active object is further than this from its
+            reference position, m.
+    """
+
+    max_pelvis_height_error: float = 0.25
+    max_tilt: float = 1.0
+    max_object_distance: float = 0.5
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The env's settings.
+
+    Attributes:
+        action_mode: ``absolute`` or ``residual`` (`oc_drake.actions`).
+        assist: whether the pelvis assist acts (then per world, times `TrackingEnv.assist_scale`).
+        assist_gains: the assist's gains and bounds.
+        initial_assist_scale: every world's assist factor at the start (the curriculum changes it).
+        max_episode_s: episodes are cut (a time-out) after this long, s.
+        termination: the early terminations.
+        seed: the env's random generator seed (episode sampling and the randomization hooks).
+        action_clip: actions are clipped to [-action_clip, action_clip] first (``None``: not clipped).
+    """
+
+    action_mode: str = "absolute"
+    assist: bool = False
+    assist_gains: AssistGains = field(default_factory=AssistGains)
+    initial_assist_scale: float = 1.0
+    max_episode_s: float = 20.0
+    termination: TerminationConfig = field(default_factory=TerminationConfig)
+    seed: int = 0
+    action_clip: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.action_mode not in ACTION_MODES:
+            raise ValueError(f"EnvConfig.action_mode: expected one of {', '.join(ACTION_MODES)}, got {self.action_mode!r}")
+        if not (np.isfinite(self.max_episode_s) and self.max_episode_s > 0):
+            raise ValueError(f"EnvConfig.max_episode_s: expected a positive number of seconds, got {self.max_episode_s!r}")
+        if not (np.isfinite(self.initial_assist_scale) and self.initial_assist_scale >= 0):
+            raise ValueError(f"EnvConfig.initial_assist_scale: expected a finite value >= 0, got {self.initial_assist_scale!r}")
+
+
+class _References:
+    """Every world's current reference, packed for batched reads (capacity grows with the longest)."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.capacity = 0
+        self.frames = np.zeros((n, 0, 49))
+        self.joints = np.zeros((n, 0, g1.NUM_JOINTS))
+        self.feedforward = np.zeros((n, 0, g1.NUM_JOINTS))
+        self.pelvis = np.zeros((n, 0, 13))
+        self.objects = np.zeros((n, 0, 7))
+        self.length = np.ones(n, dtype=np.int64)
+        self._packed: dict[int, tuple[Any, FloatArray]] = {}
+
+    def _pack(self, reference: Any) -> FloatArray:
+        """The reference's `FlowTargets` frames, packed once per reference object."""
+        hit = self._packed.get(id(reference))
+        if hit is None or hit[0] is not reference:
+            if len(self._packed) > 4096:
+                self._packed.clear()
+            hit = (reference, FlowTargets.from_reference(reference).frames)
+            self._packed[id(reference)] = hit
+        return hit[1]
+
+    def _grow(self, capacity: int) -> None:
+        def pad(a: FloatArray) -> FloatArray:
+            if a.shape[1] == 0:
+                return np.zeros((self.n, capacity) + a.shape[2:])
+            return np.concatenate([a, np.repeat(a[:, -1:], capacity - a.shape[1], axis=1)], axis=1)
+
+        self.frames, self.joints, self.feedforward = pad(self.frames), pad(self.joints), pad(self.feedforward)
+        self.pelvis, self.objects = pad(self.pelvis), pad(self.objects)
+        self.capacity = capacity
+
+    def set(self, world: int, episode: Episode) -> None:
+        ref = episode.reference
+        T = ref.num_frames
+        if T > self.capacity:
+            self._grow(T)
+        packed = self._pack(ref)
+
+        def put(target: FloatArray, values: FloatArray) -> None:
+            target[world, :T] = values
+            target[world, T:] = values[-1]
+
+        put(self.frames, packed)
+        put(self.joints, ref.joint_positions)
+        put(self.feedforward, episode.track.feedforward)
+        put(self.pelvis, episode.track.pelvis_targets)
+        if episode.object_reference is not None:
+            put(self.objects, episode.object_reference)
+        else:
+            self.objects[world] = 0.0
+            self.objects[world, :, 3] = 1.0
+        self.length[world] = T
+
+    def targets(self) -> FlowTargets:
+        return FlowTargets(self.frames, self.length)
+
+
+class TrackingEnv:
+    """The CF-Track training env: N worlds of one backend, torch tensors in and out (rsl-rl ``VecEnv`` style).
+
+    Shapes (N = `num_envs`, float32 tensors on `device`):
+
+    - ``step(actions)``: ``actions`` (N, 29), one value per canonical joint (the policy's raw
+      output; `oc_drake.actions` maps it). Returns ``(observations, rewards, dones, extras)``:
+      ``observations`` a dict with ``"policy"`` (N, 1229: `oc_drake.observation` 's contact flow
+      539 then 5 history frames of 138) and ``"critic"`` (N, 1241: the policy's then
+      `oc_drake.observation.critic_extras` 12); ``rewards`` (N,); ``dones`` (N,) bool, the worlds
+      whose episode ended at this step (they were reset, and their observation is the new
+      episode's first); ``extras`` a dict with ``"time_outs"`` (N,) bool (the episode was cut:
+      reference end or `EnvConfig.max_episode_s`, not a failure), ``"terminations"`` (N,) bool
+      (failures: a fall, the object lost), ``"amp_obs"`` (N, 410: 10 AMP frames of 41 newest
+      first, `train.env.amp`, at the state the step reached, before any reset) and ``"log"`` (a
+      dict of floats: this step's termination rates).
+    - ``reset()``: every world starts a new episode; returns the observations (as above).
+    - ``get_observations()``: the last observations.
+
+    Attributes:
+        num_envs: N.
+        num_actions: 29.
+        max_episode_length: policy steps after which an episode is cut.
+        episode_length_buf: (N,) int64 tensor, policy steps since each world's reset (shares
+            memory with the env's counter: a runner may randomize it).
+        assist_scale: (N,) float64 numpy array, each world's assist factor (the curriculum's knob).
+        device: the torch device of every tensor.
+        spec: the observation layout.
+        profile: seconds spent per phase of `step`, summed over steps (see `reset_profile`).
+
+    Args:
+        backend: the N worlds.
+        episodes: where each world's episodes come from.
+        config: the settings.
+        reward: the reward function (default `placeholder_alive_reward`).
+        randomization: domain-randomization hooks (none by default).
+        device: the tensors' device (default: the backend's, CPU for `CpuBackend`).
+    """
+
+    num_actions: int = g1.NUM_JOINTS
+
+    def __init__(
+        self,
+        backend: PhysicsBackend,
+        episodes: EpisodeSource,
+        config: EnvConfig | None = None,
+        *,
+        reward: RewardFn = placeholder_alive_reward,
+        randomization: DomainRandomization | None = None,
+        device: torch.device | str | None = None,
+    ) -> None:
+        self.backend = backend
+        self.episodes = episodes
+        self.cfg = config or EnvConfig()
+        self.reward_fn = reward
+        self.randomization = randomization
+        self.device = torch.device(device if device is not None else getattr(backend, "device", "cpu"))
+        self.spec = ObservationSpec()
+        self.num_envs = n = backend.num_worlds
+        self.max_episode_length = int(round(self.cfg.max_episode_s / CONTROL_PERIOD_S))
+        self.rng = np.random.default_rng(self.cfg.seed)
+        L = backend.layout
+        self._adapter = MujocoRobotAdapter(backend.template.model, BASE_JOINT)
+        self._refs = _References(n)
+        self._tick = np.zeros(n, dtype=np.int64)
+        self._episode_length = np.zeros(n, dtype=np.int64)
+        self.episode_length_buf = torch.from_numpy(self._episode_length)
+        self._active = np.full(n, -1, dtype=np.int64)
+        self._half_extents = np.zeros((n, 3))
+        self._domain = np.zeros(n)
+        self.assist_scale = np.full(n, self.cfg.initial_assist_scale, dtype=np.float64)
+        self._last_action = np.zeros((n, g1.NUM_JOINTS))
+        self._history = np.zeros((n, HISTORY, FRAME_OBS_SIZE))
+        self._amp_history = np.zeros((n, AMP_HISTORY, AMP_FRAME_SIZE))
+        self._ctrl = np.zeros((n, L.nu))
+        self._body_positions = np.zeros((n, len(g1.TRACKED_BODIES), 3))
+        self._com_offsets = backend.model_field("body_ipos")[:, L.wrench_body_ids]
+        self._lower, self._upper = g1.joint_limits()
+        self._observations: dict[str, torch.Tensor] = {}
+        self.profile: dict[str, float] = {}
+
+    # -- profiling -----------------------------------------------------------------------------
+
+    @contextmanager
+    def _timed(self, name: str):  # type: ignore[no-untyped-def]
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.profile[name] = self.profile.get(name, 0.0) + time.perf_counter() - start
+
+    def reset_profile(self) -> None:
+        """Forget the time sums of `profile`."""
+        self.profile = {}
+
+    # -- episodes ------------------------------------------------------------------------------
+
+    def _start_episodes(self, worlds: IntArray) -> None:
+        """New episodes for ``worlds``: randomization hook, reference buffers, backend state."""
+        if len(worlds) == 0:
+            return
+        L = self.backend.layout
+        if self.randomization is not None:
+            self.randomization.on_reset(self.backend, worlds, self.rng)
+            self._com_offsets = self.backend.model_field("body_ipos")[:, L.wrench_body_ids]
+        qpos = np.zeros((len(worlds), L.nq))
+        qvel = np.zeros((len(worlds), L.nv))
+        for k, w in enumerate(worlds.tolist()):
+            ep = self.episodes.episode(w, self.rng)
+            if ep.object_poses.shape != (L.num_objects, 7):
+                raise ValueError(
+                    f"episode for world {w}: object_poses has shape {ep.object_poses.shape}, the backend's scene has "
+                    f"{L.num_objects} movable objects ({', '.join(L.object_names) or 'none'})"
+                )
+            self._refs.set(w, ep)
+            frame = min(max(int(ep.start_frame), 0), ep.reference.num_frames - 1)
+            self._tick[w] = frame
+            self._active[w] = -1 if ep.active_object is None else int(ep.active_object)
+            self._half_extents[w] = ep.half_extents[ep.active_object] if ep.active_object is not None else 0.0
+            self._domain[w] = ep.domain_id
+            self._adapter.to_vectors(ep.robot, qpos[k], qvel[k])
+            for i in range(L.num_objects):
+                qpos[k, L.object_qpos[i] : L.object_qpos[i] + 7] = ep.object_poses[i]
+        self.backend.reset(worlds, qpos, qvel)
+        self._episode_length[worlds] = 0
+        self._last_action[worlds] = 0.0
+
+    # -- measurements --------------------------------------------------------------------------
+
+    def _measure(self, worlds: IntArray | None = None) -> dict[str, Any]:
+        """The state of ``worlds`` (all by default) as the cores read it."""
+        qpos, qvel = self.backend.qpos(), self.backend.qvel()
+        if worlds is not None:
+            qpos, qvel = qpos[worlds], qvel[worlds]
+        state = self._adapter.from_vectors(np.asarray(qpos), np.asarray(qvel))
+        p, R = self.backend.body_poses(worlds)
+        bodies = BodyPoses(p[:, 1:], R[:, 1:])
+        n = len(qpos)
+        active = self._active if worlds is None else self._active[worlds]
+        present = (active >= 0).astype(np.float64)
+        L = self.backend.layout
+        object_pose = np.zeros((n, 7))
+        object_pose[:, 3] = 1.0
+        if L.num_objects:
+            cols = L.object_pose_columns()[np.maximum(active, 0)]  # (n, 7)
+            picked = np.take_along_axis(np.asarray(qpos), cols, axis=1)
+            object_pose = np.where(present[:, None] > 0, picked, object_pose)
+        return {"state": state, "bodies": bodies, "object_pose": object_pose, "present": present}
+
+    def _observe(self, m: dict[str, Any], worlds_reset: IntArray) -> dict[str, torch.Tensor]:
+        """Observations of every world from the measurement ``m``; the history restarts in ``worlds_reset``."""
+        state, bodies = m["state"], m["bodies"]
+        obj = ObjectPose(m["object_pose"][:, :3], m["object_pose"][:, 3:], self._half_extents, m["present"])
+        with self._timed("observation"):
+            frame = frame_observation(state, bodies, obj, self._last_action)
+            self._history = push_history(self._history, frame)
+            if len(worlds_reset):
+                self._history[worlds_reset] = frame[worlds_reset, None, :]
+        with self._timed("flow"):
+            p_WT, R_WT = bodies.torso
+            flow = sample_flow_vector(self._refs.targets(), self._tick, p_WT, R_WT)
+        with self._timed("observation"):
+            policy = policy_observation(flow, self._history)
+            critic = np.concatenate([policy, critic_extras(state, bodies, flow)], axis=-1)
+        with self._timed("to_torch"):
+            self._observations = {"policy": self._to_torch(policy), "critic": self._to_torch(critic)}
+        return self._observations
+
+    def _to_torch(self, a: FloatArray) -> torch.Tensor:
+        t = torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))
+        return t if self.device.type == "cpu" else t.to(self.device)
+
+    def _amp_frames(self, m: dict[str, Any], contacts: FloatArray) -> FloatArray:
+        return amp_frame(m["state"], m["bodies"], m["object_pose"][:, :3], m["present"], contacts, self._domain)
+
+    # -- the VecEnv interface ------------------------------------------------------------------
+
+    def reset(self) -> dict[str, torch.Tensor]:
+        """Start a new episode in every world; the observations (see the class docstring)."""
+        worlds = np.arange(self.num_envs, dtype=np.intp)
+        self._start_episodes(worlds)
+        m = self._measure()
+        self._body_positions = m["bodies"].positions.copy()
+        contacts = self._refs.frames[worlds, self._tick, _CONTACT_COLUMNS]
+        self._amp_history[:] = self._amp_frames(m, contacts)[:, None, :]
+        return self._observe(m, worlds)
+
+    def get_observations(self) -> dict[str, torch.Tensor]:
+        """The observations of the last `reset` or `step`."""
+        if not self._observations:
+            return self.reset()
+        return self._observations
+
+    def _actions(self, actions: torch.Tensor) -> FloatArray:
+        if tuple(actions.shape) != (self.num_envs, self.num_actions):
+            raise ValueError(f"actions: expected shape ({self.num_envs}, {self.num_actions}), got {tuple(actions.shape)}")
+        a = actions.detach().to("cpu", torch.float64).numpy()
+        if self.cfg.action_clip is not None:
+            a = np.clip(a, -self.cfg.action_clip, self.cfg.action_clip)
+        return a
+
+    def _wrench(self, ticks: NDArray[np.int64]) -> Callable[[int, FloatArray, FloatArray], FloatArray]:
+        """The per-physics-step assist wrench (the targets of frame ``ticks``, moved on by the elapsed time)."""
+        rows = np.arange(self.num_envs)
+        targets = self._refs.pelvis[rows, ticks]
+        gains = self.cfg.assist_gains
+
+        def wrench(substep: int, qpos: FloatArray, qvel: FloatArray) -> FloatArray:
+            state = self._adapter.from_vectors(qpos, qvel)
+            p_T, R_T = torso_pose(state)
+            w = pelvis_wrench_batch(
+                targets,
+                substep * PHYSICS_TIME_STEP_S,
+                state.base_position,
+                state.base_quaternion,
+                state.base_linear_velocity,
+                state.base_angular_velocity,
+                p_T,
+                gains,
+            )
+            return assist_xfrc(w, self.assist_scale, quat_to_rotation(state.base_quaternion), R_T, self._com_offsets)
+
+        return wrench
+
+    def step(self, actions: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, dict[str, Any]]:
+        """One policy step of every world (see the class docstring for the shapes)."""
+        if not self._observations:
+            self.reset()
+        n = self.num_envs
+        rows = np.arange(n)
+        with self._timed("actions"):
+            a = self._actions(actions)
+            k = self._tick
+            if self.cfg.action_mode == "residual":
+                targets = joint_targets(
+                    a, "residual", reference_positions=self._refs.joints[rows, k], feedforward=self._refs.feedforward[rows, k]
+                )
+            else:
+                targets = joint_targets(a, "absolute")
+            self._ctrl[:, self.backend.layout.actuator_of_joint] = targets
+        with self._timed("physics"):
+            assist_on = self.cfg.assist and bool(np.any(self.assist_scale > 0))
+            self.backend.step(self._ctrl, SUBSTEPS, self._wrench(k.copy()) if assist_on else None)
+        self._tick = np.minimum(self._tick + 1, self._refs.length - 1)
+        self._episode_length += 1
+        if self.randomization is not None:
+            with self._timed("randomization"):
+                self.randomization.on_step(self.backend, self._episode_length, self.rng)
+        with self._timed("measure"):
+            m = self._measure()
+            contacts = self.backend.contacts()
+            forces = self.backend.actuator_force()
+        with self._timed("terminations"):
+            k = self._tick
+            state = m["state"]
+            reference_pelvis = self._refs.pelvis[rows, k]
+            height_error = np.abs(state.base_position[:, 2] - reference_pelvis[:, 2])
+            up = quat_to_rotation(state.base_quaternion)[:, 2, 2]
+            tilt = np.arccos(np.clip(up, -1.0, 1.0))
+            t = self.cfg.termination
+            fall = (height_error > t.max_pelvis_height_error) | (tilt > t.max_tilt)
+            object_reference = self._refs.objects[rows, k]
+            distance = np.linalg.norm(m["object_pose"][:, :3] - object_reference[:, :3], axis=-1)
+            lost = (m["present"] > 0) & (distance > t.max_object_distance)
+            terminated = fall | lost
+            time_out = ((self._tick >= self._refs.length - 1) | (self._episode_length >= self.max_episode_length)) & ~terminated
+            done = terminated | time_out
+        with self._timed("reward"):
+            step = StepData(
+                state=state,
+                bodies=m["bodies"],
+                previous_body_positions=self._body_positions,
+                reference_frame=self._refs.frames[rows, k],
+                reference_joint_positions=self._refs.joints[rows, k],
+                reference_pelvis=reference_pelvis,
+                object_pose=m["object_pose"],
+                object_reference=object_reference,
+                object_present=m["present"],
+                contacts=contacts,
+                actuator_force=forces,
+                action=a,
+                last_action=self._last_action.copy(),
+                joint_targets=targets,
+                joint_limits=(self._lower, self._upper),
+                dt=CONTROL_PERIOD_S,
+            )
+            reward = np.asarray(self.reward_fn(step), dtype=np.float64)
+            if reward.shape != (n,):
+                raise ValueError(f"reward function: expected shape ({n},), got {reward.shape}")
+        with self._timed("amp"):
+            self._amp_history = push_history(self._amp_history, self._amp_frames(m, contacts))
+            amp_obs = self._amp_history.reshape(n, -1).copy()
+        self._last_action = a
+        reset = np.flatnonzero(done).astype(np.intp)
+        with self._timed("reset"):
+            if len(reset):
+                self._start_episodes(reset)
+                sub = self._measure(reset)
+                for key in ("object_pose", "present"):
+                    m[key][reset] = sub[key]
+                m["state"] = _merge_state(state, sub["state"], reset)
+                positions, rotations = m["bodies"].positions.copy(), m["bodies"].rotations.copy()
+                positions[reset], rotations[reset] = sub["bodies"].positions, sub["bodies"].rotations
+                m["bodies"] = BodyPoses(positions, rotations)
+                start_contacts = self._refs.frames[reset, self._tick[reset], _CONTACT_COLUMNS]
+                frames = amp_frame(
+                    sub["state"], sub["bodies"], sub["object_pose"][:, :3], sub["present"], start_contacts, self._domain[reset]
+                )
+                self._amp_history[reset] = frames[:, None, :]
+        self._body_positions = m["bodies"].positions.copy()
+        observations = self._observe(m, reset)
+        with self._timed("to_torch"):
+            extras: dict[str, Any] = {
+                "time_outs": torch.from_numpy(time_out.copy()).to(self.device),
+                "terminations": torch.from_numpy(terminated.copy()).to(self.device),
+                "amp_obs": self._to_torch(amp_obs),
+                "log": {
+                    "fall_rate": float(fall.mean()),
+                    "object_lost_rate": float(lost.mean()),
+                    "time_out_rate": float(time_out.mean()),
+                },
+            }
+            rewards = self._to_torch(reward)
+            dones = torch.from_numpy(done.copy()).to(self.device)
+        return observations, rewards, dones, extras
+
+
+def _merge_state(state: RobotState, sub: RobotState, rows: IntArray) -> RobotState:
+    """``state`` with rows ``rows`` replaced by ``sub``'s."""
+    fields = {}
+    for name in (
+        "base_position",
+        "base_quaternion",
+        "base_linear_velocity",
+        "base_angular_velocity",
+        "joint_positions",
+        "joint_velocities",
+    ):
+        a = getattr(state, name).copy()
+        a[rows] = getattr(sub, name)
+        fields[name] = a
+    return RobotState(**fields)

@@ -1,0 +1,156 @@
+"""Where a training episode comes from: `Episode`, the `EpisodeSource` protocol and the ``stand`` source.
+
+An episode is an initial state compatible with the backend's structure (the robot, and one
+pose per movable object of the scene), a `oc_drake.reference.Reference` to track, the frame
+to start at, and what the env precomputes once per reference rather than per tick
+(`ReferenceTrack`: the static feedforward of the residual action mode and the assist's
+pelvis targets, both from `oc_drake.assist.AssistedController`).
+
+`StandSource` is the one source here: hold the scene's initial standing pose (a
+`oc_drake.reference.hold_reference`, feet in contact, the scene's objects held where they
+start). Reference libraries and motion clips plug in as other `EpisodeSource` s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from oc_drake.assist import AssistedController
+from oc_drake.models.scene import SceneSpec
+from oc_drake.reference import Keyframe, Reference, hold_reference
+from oc_drake.state import RobotState
+from oc_drake.timing import CONTROL_PERIOD_S
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ReferenceTrack:
+    """Per-frame quantities of one reference that the env reads every tick.
+
+    Attributes:
+        feedforward: (T, 29) static joint torques holding each frame's pose (feet loaded as its
+            contact flags say, a grasped object squeezed), N m: the residual action mode's
+            ``feedforward`` (`oc_drake.actions.residual_targets`).
+        pelvis_targets: (T, 13) the assist's pelvis target per frame (position 3 m, quaternion 4,
+            linear and angular velocity 3 + 3, world): `oc_drake.assist.AssistCommand.pelvis`.
+    """
+
+    feedforward: FloatArray
+    pelvis_targets: FloatArray
+
+    @staticmethod
+    def of(reference: Reference, controller: AssistedController) -> ReferenceTrack:
+        """Every frame of ``reference`` through ``controller`` (about 0.3 ms a frame: once per reference)."""
+        commands = [controller(reference, k) for k in range(reference.num_frames)]
+        return ReferenceTrack(
+            np.stack([c.feedforward for c in commands]), np.stack([np.asarray(c.pelvis, dtype=np.float64) for c in commands])
+        )
+
+    @staticmethod
+    def constant(reference: Reference, controller: AssistedController) -> ReferenceTrack:
+        """Frame 0's command repeated over the reference: for a reference that holds one frame."""
+        c = controller(reference, 0)
+        T = reference.num_frames
+        return ReferenceTrack(np.tile(c.feedforward, (T, 1)), np.tile(np.asarray(c.pelvis, dtype=np.float64), (T, 1)))
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One episode for one world.
+
+    Attributes:
+        robot: the G1's initial state (no batch axis).
+        object_poses: (M, 7) initial pose of each movable object of the backend's scene, scene
+            order (position m, quaternion w x y z); they start at rest.
+        reference: what to track.
+        start_frame: the reference frame at the episode's first tick.
+        track: the reference's per-frame feedforward and assist targets.
+        active_object: index (into the movable objects) of the object the observation carries
+            and the object terminations watch, or ``None``.
+        object_reference: (T, 7) the reference pose of the active object per frame (``None``
+            when there is no active object).
+        half_extents: (M, 3) bounding-box half extents of each movable object, m.
+        domain_id: the AMP domain identifier of this episode (the AMP frame's last value).
+    """
+
+    robot: RobotState
+    object_poses: FloatArray
+    reference: Reference
+    start_frame: int
+    track: ReferenceTrack
+    active_object: int | None
+    object_reference: FloatArray | None
+    half_extents: FloatArray
+    domain_id: float = 0.0
+
+
+class EpisodeSource(Protocol):
+    """Gives each world its next episode (at the env's reset and at every auto-reset)."""
+
+    def episode(self, world: int, rng: np.random.Generator) -> Episode:
+        """The next episode for world ``world`` (``rng``: the env's generator, for any sampling)."""
+        ...
+
+
+def _controller(scene: SceneSpec) -> AssistedController:
+    movable = scene.movable_objects
+    return AssistedController({o.name: o.mass for o in movable}, {o.name: o.mu for o in movable})
+
+
+class StandSource:
+    """Hold each world's scene's initial standing pose for ``duration_s``: the ``stand`` episodes.
+
+    The reference is `oc_drake.reference.hold_reference` of the scene's initial robot pose,
+    feet in contact, with the scene's movable objects held at their initial poses (the
+    first is the active object). One reference per scene, built once and shared.
+
+    Args:
+        scenes: the scene of each world (one per world, or one for every world).
+        duration_s: the reference's length, s (episodes end there, a time-out).
+    """
+
+    def __init__(self, scenes: Sequence[SceneSpec] | SceneSpec, duration_s: float = 20.0) -> None:
+        self._scenes = [scenes] if isinstance(scenes, SceneSpec) else list(scenes)
+        if not self._scenes:
+            raise ValueError("scenes: StandSource needs at least one scene")
+        if not (np.isfinite(duration_s) and duration_s > 0):
+            raise ValueError(f"duration_s: expected a positive number of seconds, got {duration_s!r}")
+        self._ticks = int(round(duration_s / CONTROL_PERIOD_S)) + 1
+        self._episodes: dict[int, Episode] = {}
+
+    def _scene_of(self, world: int) -> SceneSpec:
+        return self._scenes[0] if len(self._scenes) == 1 else self._scenes[world]
+
+    def episode(self, world: int, rng: np.random.Generator) -> Episode:
+        """See `EpisodeSource.episode` (``rng`` unused: the stand episode is deterministic)."""
+        scene = self._scene_of(world)
+        key = id(scene)
+        if key not in self._episodes:
+            self._episodes[key] = self._build(scene)
+        return self._episodes[key]
+
+    def _build(self, scene: SceneSpec) -> Episode:
+        pose = scene.robot.base_pose()
+        q0 = scene.robot.joint_vector()
+        movable = scene.movable_objects
+        objects = np.array([[*o.pose.position, *o.pose.quaternion] for o in movable], dtype=np.float64).reshape(-1, 7)
+        keyframe = Keyframe(np.array(pose.position), np.array(pose.quaternion), q0, objects)
+        reference = hold_reference(keyframe, self._ticks, object_names=tuple(o.name for o in movable))
+        robot = RobotState.standing(q0, np.array(pose.position), np.array(pose.quaternion))
+        active = 0 if movable else None
+        return Episode(
+            robot=robot,
+            object_poses=objects,
+            reference=reference,
+            start_frame=0,
+            track=ReferenceTrack.constant(reference, _controller(scene)),
+            active_object=active,
+            object_reference=None if active is None else reference.object_poses[:, active].copy(),
+            half_extents=np.array([o.half_extents for o in movable], dtype=np.float64).reshape(-1, 3),
+        )
