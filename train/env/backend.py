@@ -55,7 +55,6 @@ from numpy.typing import NDArray
 from oc_drake.adapters import MujocoRobotAdapter
 from oc_drake.models import g1
 from oc_drake.models.mujoco_builder import BASE_JOINT, MujocoScene
-from oc_drake.reference import tracked_fk
 from oc_drake.spatial import quat_to_rotation
 
 FloatArray = NDArray[np.float64]
@@ -385,6 +384,8 @@ class CpuBackend(PhysicsBackend):
         self._out_sensors: dict[int, FloatArray] = {}
         self._control: dict[tuple[int, int], FloatArray] = {}
         self._xfrc = np.zeros((n, L.nbody, 6))
+        from oc_drake.reference import tracked_fk  # numpy FK (the reference module needs ruckig: imported here only)
+
         self._fk = tracked_fk()
         self._adapter = MujocoRobotAdapter(self.template.model, BASE_JOINT)
 
