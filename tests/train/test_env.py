@@ -205,3 +205,25 @@ def test_the_assist_holds_the_pelvis_and_scale_zero_is_no_assist(spec, mscene):
     np.testing.assert_array_equal(heights[0.0][1], plain.backend.qpos()[0])  # all scales 0: the plain path
     assert heights[1.0][0] < 0.02
     assert heights[1.0][0] < heights[0.0][0]
+
+
+def test_constant_track_equals_the_per_frame_track_of_a_hold(spec):
+    from train.env.episodes import ReferenceTrack
+
+    episode = StandSource(spec, duration_s=0.06).episode(0, np.random.default_rng(0))
+    box = spec.object("box")
+    controller = AssistedController({"box": box.mass}, {"box": box.mu})
+    per_frame = ReferenceTrack.of(episode.reference, controller)
+    assert per_frame.feedforward.shape == (4, 29) and per_frame.pelvis_targets.shape == (4, 13)
+    np.testing.assert_allclose(episode.track.feedforward, per_frame.feedforward, atol=1e-12)
+    np.testing.assert_allclose(episode.track.pelvis_targets, per_frame.pelvis_targets, atol=1e-12)
+    np.testing.assert_allclose(episode.object_reference[:, :3], np.tile(box.pose.position, (4, 1)))
+
+
+def test_an_episode_of_another_structure_is_refused(spec, mscene):
+    from oc_drake.models.scene import scene_from_dict
+
+    empty = scene_from_dict({})  # no objects: the backend's worlds have a box
+    env = TrackingEnv(CpuBackend([mscene] * 1, threads=0), StandSource(empty), EnvConfig())
+    with pytest.raises(ValueError, match="movable objects"):
+        env.reset()

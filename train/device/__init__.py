@@ -1,0 +1,1 @@
+"""Scripts and data for the GPU machine (run by ``train/device/bench.sh``)."""
