@@ -227,3 +227,14 @@ def test_an_episode_of_another_structure_is_refused(spec, mscene):
     env = TrackingEnv(CpuBackend([mscene] * 1, threads=0), StandSource(empty), EnvConfig())
     with pytest.raises(ValueError, match="movable objects"):
         env.reset()
+
+
+def test_assigning_episode_lengths_sets_the_counter(spec, mscene):
+    env = _env(spec, mscene, n=2, max_episode_s=1.0)
+    env.reset()
+    env.episode_length_buf = torch.tensor([0, 48])  # as rsl-rl's runner spreads the episodes' ends
+    _, _, dones, extras = env.step(torch.zeros(2, 29))
+    assert int(env.episode_length_buf[0]) == 1
+    _, _, dones, extras = env.step(torch.zeros(2, 29))
+    assert dones.tolist() == [False, True] and extras["time_outs"].tolist() == [False, True]  # 50 steps = 1 s
+    assert int(env.episode_length_buf[1]) == 0

@@ -13,6 +13,7 @@
 # The G1 scene is built from the repo where example-robot-data is installed, else read from
 # train/device/carry_box_0.xml (regenerate it with `python -m train.device.gpu_bench --export`).
 # Writes $OUT/bench_gpu.json (and $OUT/bench_gpu.log); ends within 8 minutes.
+# BENCH_WORLDS and BENCH_STEPS override the world counts and the timed steps (a small run on a CPU: 4 and 3).
 set -u -o pipefail
 cd "$(dirname "$0")/../.."
 OUT="${OUT:-/tmp/oc_drake_bench_out}"
@@ -37,7 +38,9 @@ if [ -n "$missing" ]; then
   exit 2
 fi
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader >>"$LOG" 2>&1 || true
-timeout 470 "$PY" -m train.device.gpu_bench --worlds 1024 4096 --steps 100 --out "$OUT/bench_gpu.json" 2>>"$LOG"
+# shellcheck disable=SC2086  # the world counts are words
+timeout 470 "$PY" -m train.device.gpu_bench --worlds ${BENCH_WORLDS:-1024 4096} --steps "${BENCH_STEPS:-100}" \
+  --out "$OUT/bench_gpu.json" 2>>"$LOG"
 status=$?
 if [ $status -ne 0 ]; then
   printf '{"error": "gpu_bench exited with status %s (124: over the time limit); see bench_gpu.log"}\n' "$status" >"$OUT/bench_gpu.json"

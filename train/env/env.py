@@ -246,7 +246,8 @@ class TrackingEnv:
       reference end or `EnvConfig.max_episode_s`, not a failure), ``"terminations"`` (N,) bool
       (failures: a fall, the object lost), ``"amp_obs"`` (N, 410: 10 AMP frames of 41 newest
       first, `train.env.amp`, at the state the step reached, before any reset) and ``"log"`` (a
-      dict of floats: this step's termination rates).
+      dict of floats: this step's termination rates). The observations are a plain dict; rsl-rl
+      3 and later take a ``tensordict.TensorDict(observations, batch_size=[N])``.
     - ``reset()``: every world starts a new episode; returns the observations (as above).
     - ``get_observations()``: the last observations.
 
@@ -254,8 +255,9 @@ class TrackingEnv:
         num_envs: N.
         num_actions: 29.
         max_episode_length: policy steps after which an episode is cut.
-        episode_length_buf: (N,) int64 tensor, policy steps since each world's reset (shares
-            memory with the env's counter: a runner may randomize it).
+        episode_length_buf: (N,) int64 tensor, policy steps since each world's reset (a view of
+            the env's counter; assigning a tensor to it sets the counter, as rsl-rl's runner does
+            to spread the episodes' ends).
         assist_scale: (N,) float64 numpy array, each world's assist factor (the curriculum's knob).
         device: the torch device of every tensor.
         spec: the observation layout.
@@ -297,7 +299,7 @@ class TrackingEnv:
         self._refs = _References(n)
         self._tick = np.zeros(n, dtype=np.int64)
         self._episode_length = np.zeros(n, dtype=np.int64)
-        self.episode_length_buf = torch.from_numpy(self._episode_length)
+        self._episode_length_t = torch.from_numpy(self._episode_length)
         self._active = np.full(n, -1, dtype=np.int64)
         self._half_extents = np.zeros((n, 3))
         self._domain = np.zeros(n)
@@ -311,6 +313,16 @@ class TrackingEnv:
         self._lower, self._upper = g1.joint_limits()
         self._observations: dict[str, torch.Tensor] = {}
         self.profile: dict[str, float] = {}
+
+    @property
+    def episode_length_buf(self) -> torch.Tensor:
+        """(N,) int64: policy steps since each world's reset (a view of the env's counter)."""
+        return self._episode_length_t
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        # rsl-rl's runner assigns random lengths at the start (init_at_random_ep_len): copy them in.
+        self._episode_length[:] = torch.as_tensor(value).detach().to("cpu", torch.int64).numpy()
 
     # -- profiling -----------------------------------------------------------------------------
 
