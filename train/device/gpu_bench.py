@@ -164,7 +164,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     import torch
     import warp as wp
 
-    wp.config.quiet = True  # no per-module compile lines on stdout: the JSON is the output
     mscene, source = _scene()
     result: dict[str, Any] = {
         "device": torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu",
