@@ -246,7 +246,9 @@ class TrackingEnv:
       reference end or `EnvConfig.max_episode_s`, not a failure), ``"terminations"`` (N,) bool
       (failures: a fall, the object lost), ``"amp_obs"`` (N, 410: 10 AMP frames of 41 newest
       first, `train.env.amp`, at the state the step reached, before any reset) and ``"log"`` (a
-      dict of floats: this step's termination rates). The observations are a plain dict; rsl-rl
+      dict of floats: this step's termination rates). After a reset the AMP history restarts
+      from the new state's frame, with the reference's contact flags (no physics step has
+      measured contacts yet). The observations are a plain dict; rsl-rl
       3 and later take a ``tensordict.TensorDict(observations, batch_size=[N])``.
     - ``reset()``: every world starts a new episode; returns the observations (as above).
     - ``get_observations()``: the last observations.
