@@ -10,6 +10,7 @@ Run by ``train/device/bench.sh`` on a machine with a GPU. Figures per world coun
   forces copied to the host after each policy step (what the env's numpy cores need).
 - ``env_steps_per_s``: `TrackingEnv` on the backend (random actions, the numpy cores on the host),
   when the project's modules import there (else ``env_skipped`` says why).
+- ``checks``: captured graphs against plain launches, the device against the CPU backend (`checks`).
 
 The scene is random carry-box scene 0, built from the repo when the G1's URDF package is
 installed, else read from the exported model next to this file (``--export`` writes it).
@@ -88,6 +89,33 @@ def _scene() -> tuple[Any, str]:
         return build_scene(), "built from the repo"
     except (ImportError, FileNotFoundError) as error:
         return load_exported(), f"exported model ({type(error).__name__}: {error})"
+
+
+def checks(mscene: Any, worlds: int = 8, steps: int = 5) -> dict[str, float]:
+    """Correctness on the device: captured graphs against plain launches, and the device against `CpuBackend`.
+
+    From the same states with the same controls for ``steps`` policy steps: the largest qpos
+    difference between ``graph=True`` and ``graph=False`` (should be rounding only), and between
+    the device and the CPU backend (float32 against float64: about 1e-4 m after 3 steps on Warp's CPU device).
+    """
+    from oc_drake.actions import absolute_targets
+    from train.env.backend import CpuBackend
+    from train.env.warp_backend import WarpBackend
+
+    rng = np.random.default_rng(0)
+    ctrl = np.stack([absolute_targets(rng.normal(0.0, 0.2, 29)) for _ in range(worlds)])
+    graphed, eager, cpu = (
+        WarpBackend([mscene] * worlds),
+        WarpBackend([mscene] * worlds, graph=False),
+        CpuBackend([mscene] * worlds, threads=0),
+    )
+    for _ in range(steps):
+        for b in (graphed, eager, cpu):
+            b.step(ctrl, 4)
+    return {
+        "graph_vs_eager_qpos_max": float(np.abs(graphed.qpos() - eager.qpos()).max()),
+        "device_vs_cpu_qpos_max": float(np.abs(graphed.qpos() - cpu.qpos()).max()),
+    }
 
 
 def measure(mscene: Any, worlds: int, steps: int) -> dict[str, Any]:
@@ -171,6 +199,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         "scene": source,
         "runs": [],
     }
+    try:
+        result["checks"] = checks(mscene)
+    except ImportError as error:  # the actions core needs the project's dependencies
+        result["checks"] = {"skipped": f"{type(error).__name__}: {error}"}
+    print(json.dumps(result["checks"]), file=sys.stderr, flush=True)
     for n in args.worlds:
         result["runs"].append(measure(mscene, n, args.steps))
         print(json.dumps(result["runs"][-1]), file=sys.stderr, flush=True)

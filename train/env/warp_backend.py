@@ -150,8 +150,15 @@ class WarpBackend(PhysicsBackend):
                 run()
             return
         if substeps not in self._graphs:
+            # One uncaptured run compiles the kernels (a capture cannot); the state it moved is put back.
+            kept = {
+                k: self._t[k].clone() for k in ("qpos", "qvel", "qacc_warmstart", "time", "act", "sensordata", "xpos", "xmat")
+            }
             with wp.ScopedDevice(self.wp_device):
-                run()  # compile and warm up outside the capture
+                run()
+                wp.synchronize_device(self.wp_device)
+                for k, v in kept.items():
+                    self._t[k].copy_(v)
                 with wp.ScopedCapture() as capture:
                     run()
             self._graphs[substeps] = capture.graph
