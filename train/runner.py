@@ -363,7 +363,6 @@ class Runner:
             "learning_rate": float(self.ppo.learning_rate),
             "assist_scale": float(self.assist.scale),
             "assist_since": int(self.assist.since),
-            "rng": torch.get_rng_state(),
         }
         if self.amp is not None:
             state["amp"] = self.amp.state_dict(include_buffer=self.cfg.amp.save_buffer)
@@ -383,9 +382,13 @@ class Runner:
         state = torch.load(path, map_location=self.device, weights_only=True)
         if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
             raise TrainingConfigError("resume", f"{str(path)!r} is not a {CHECKPOINT_FORMAT} checkpoint")
-        self.actor.load_state_dict(state["actor"])
-        self.critic.load_state_dict(state["critic"])
-        self.ppo.optimizer.load_state_dict(state["optimizer"])
+        try:
+            self.actor.load_state_dict(state["actor"])
+            self.critic.load_state_dict(state["critic"])
+            self.ppo.optimizer.load_state_dict(state["optimizer"])
+        except (RuntimeError, ValueError) as error:
+            reason = str(error).splitlines()[0]
+            raise TrainingConfigError("resume", f"{str(path)!r} does not fit this config's networks: {reason}") from None
         self.ppo.learning_rate = float(state["learning_rate"])
         for group in self.ppo.optimizer.param_groups:
             group["lr"] = self.ppo.learning_rate

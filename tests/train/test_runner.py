@@ -115,6 +115,9 @@ def test_cli_trains_resumes_from_the_checkpoint_config_and_reports_errors(tmp_pa
     assert "error: ppo.mini_batches: must be positive, got 0" in capsys.readouterr().err
     assert main([]) == 2
     assert "error: --config: required" in capsys.readouterr().err
+    mismatch = ["--config", "smoke", "--resume", str(tmp_path / "latest.pt"), *SMALL_FLAGS, "--network.hidden", "8"]
+    assert main(mismatch) == 2
+    assert "error: resume: " in capsys.readouterr().err
 
 
 def test_module_entry_point_runs(tmp_path):
