@@ -221,3 +221,61 @@ def test_structure_groups():
     box = mujoco.mj_name2id(backend.template.model, mujoco.mjtObj.mjOBJ_BODY, "box")
     assert masses[1, box] == 3.0 and masses[0, box] == plain.object("box").mass
     assert g1.NUM_JOINTS == backend.layout.nu
+
+
+@pytest.mark.parametrize("with_wrench", [False, True])
+def test_first_ctrl_holds_for_the_first_physics_step_only(scene, with_wrench):
+    rng = np.random.default_rng(6)
+    qpos, qvel = _distinct_states(scene, 2, rng)
+    first = np.stack([absolute_targets(rng.normal(0, 0.3, 29)) for _ in range(2)])
+    ctrl = np.stack([absolute_targets(rng.normal(0, 0.3, 29)) for _ in range(2)])
+    wrench = rng.normal(0, 10.0, (2, 2, 6)) if with_wrench else None
+    backend = CpuBackend([scene] * 2, threads=0)
+    backend.reset(np.arange(2), qpos, qvel)
+    backend.step(ctrl, 4, (lambda s, q, v: wrench) if with_wrench else None, first_ctrl=first)
+    ids = [mujoco.mj_name2id(scene.model, mujoco.mjtObj.mjOBJ_BODY, b) for b in ("pelvis", "torso_link")]
+    m = scene.model
+    for i in range(2):
+        d = mujoco.MjData(m)
+        d.qpos[:], d.qvel[:] = qpos[i], qvel[i]
+        for s in range(4):
+            d.ctrl[:] = first[i] if s == 0 else ctrl[i]
+            if with_wrench:
+                d.qacc_warmstart[:] = 0.0
+                d.xfrc_applied[ids] = wrench[i]
+            mujoco.mj_step(m, d)
+        np.testing.assert_allclose(backend.qpos()[i], d.qpos, atol=1e-12)
+    held = CpuBackend([scene] * 2, threads=0)
+    held.reset(np.arange(2), qpos, qvel)
+    held.step(ctrl, 4, (lambda s, q, v: wrench) if with_wrench else None)
+    assert np.abs(held.qpos() - backend.qpos()).max() > 1e-6  # the first step's targets mattered
+
+
+def test_a_world_takes_another_scene_of_the_structure_and_refuses_another_structure():
+    plain = random_scenario("carry-box", 0)[0]
+    other_box = scene_from_dict(
+        {
+            "objects": [
+                {"name": "box", "kind": "box", "size": [0.2, 0.3, 0.25], "mass": 3.0, "pose": {"position": [0.9, 0.1, 0.125]}}
+            ]
+        }
+    )
+    with_table = random_scenario("carry-box", 3)[0]
+    a, b, t = (build_mujoco_model(s) for s in (plain, other_box, with_table))
+    backend = CpuBackend([a, a], threads=0)
+    box = mujoco.mj_name2id(backend.template.model, mujoco.mjtObj.mjOBJ_BODY, "box")
+    backend.set_world_scenes(np.array([1]), [b])
+    assert backend.world_scene(1).scene is other_box and backend.world_scene(0).scene is plain
+    np.testing.assert_array_equal(backend.model_field("body_mass")[:, box], [plain.object("box").mass, 3.0])
+    geom = int(np.flatnonzero(backend.template.model.geom_bodyid == box)[0])
+    np.testing.assert_allclose(backend.model_field("geom_size")[1, geom], [0.1, 0.15, 0.125])
+    # world 1 now steps exactly as a backend built from the other scene
+    fresh = CpuBackend([b], threads=0)
+    q, v = fresh.qpos().copy(), fresh.qvel().copy()
+    backend.reset(np.array([1]), q, v)
+    ctrl = np.tile(b.make_data().ctrl, (2, 1))
+    backend.step(ctrl, 4)
+    fresh.step(ctrl[:1], 4)
+    np.testing.assert_array_equal(backend.qpos()[1], fresh.qpos()[0])
+    with pytest.raises(StructureError, match="table"):
+        backend.set_world_scenes(np.array([0]), [t])

@@ -167,14 +167,15 @@ def test_a_fallen_world_is_reset_and_starts_like_a_fresh_episode(spec, mscene):
     env = _env(spec, mscene, n=3)
     first = env.reset()
     qpos = env.backend.qpos()[1:2].copy()
-    qpos[0, 2] = 0.35  # the pelvis on the floor's height: a fall
+    qpos[0, 3:7] = [math.cos(0.65), math.sin(0.65), 0.0, 0.0]  # the pelvis tilted 1.3 rad (over the 1.0 rad of a fall)
     env.backend.reset(np.array([1]), qpos, np.zeros((1, mscene.model.nv)))
     obs, _, dones, extras = env.step(torch.zeros(3, 29))
     assert dones.tolist() == [False, True, False]
     assert extras["terminations"].tolist() == [False, True, False] and not extras["time_outs"].any()
     torch.testing.assert_close(obs["policy"][1], first["policy"][1], rtol=0, atol=0)
     assert int(env.episode_length_buf[1]) == 0 and int(env.episode_length_buf[0]) == 1
-    assert extras["amp_obs"][1, 0].item() < 0.5 < extras["amp_obs"][0, 0].item()  # the AMP frame of the fall, before the reset
+    # the AMP frame of the fall, before the reset: gravity's z in the pelvis frame, -cos(tilt)
+    assert extras["amp_obs"][0, 32].item() < -0.9 < -0.5 < extras["amp_obs"][1, 32].item()
 
 
 def test_time_out_at_the_reference_end(spec, mscene):

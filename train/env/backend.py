@@ -37,7 +37,14 @@ that just ended, where sensors put them.
 Per-world parameters (domain randomization) go through `PhysicsBackend.set_model_field`, by
 ``MjModel`` field name (``geom_friction``, ``body_mass``, ``body_ipos``, ``actuator_gainprm``,
 ...): the CPU backend keeps one ``MjModel`` per world (``rollout`` takes a list), the Warp
-backend a batched field on the device.
+backend a batched field on the device. A world's whole scene (another scene of the same
+structure: other object sizes, masses, prop poses) is swapped by `PhysicsBackend.set_world_scenes`,
+at a reset (an episode from a reference library brings its own scene).
+
+The timing of a step's controls: ``step(ctrl, substeps, first_ctrl=...)`` holds ``first_ctrl``
+for the first physics step and ``ctrl`` for the others. The env passes the previous policy
+step's targets as ``first_ctrl``: a discrete Drake plant whose step coincides with the policy
+tick applies a new action one physics step after the tick (docs/training.md, the parity tests).
 """
 
 from __future__ import annotations
@@ -253,10 +260,26 @@ class PhysicsBackend(ABC):
     template: MujocoScene
 
     @abstractmethod
-    def step(self, ctrl: FloatArray, substeps: int, wrench: WrenchFn | None = None) -> None:
+    def step(
+        self, ctrl: FloatArray, substeps: int, wrench: WrenchFn | None = None, *, first_ctrl: FloatArray | None = None
+    ) -> None:
         """Advance every world ``substeps`` physics steps with actuator controls ``ctrl`` (N, nu) held.
 
         ``wrench`` (optional) gives the external wrench before each physics step from the state then.
+        ``first_ctrl`` (N, nu) (optional) replaces ``ctrl`` during the first physics step.
+        """
+
+    @abstractmethod
+    def world_scene(self, world: int) -> MujocoScene:
+        """The scene world ``world`` runs now (as built: without its randomized parameters)."""
+
+    @abstractmethod
+    def set_world_scenes(self, worlds: IntArray, scenes: Sequence[MujocoScene]) -> None:
+        """Give worlds ``worlds`` (W,) the scenes ``scenes`` (W of them, the backend's structure).
+
+        Every model parameter of those worlds becomes the new scene's (sizes, masses, poses of
+        props, frictions, gains); their state is left as it is (a `reset` follows). A scene of
+        another structure raises `StructureError`.
         """
 
     @abstractmethod
@@ -340,6 +363,28 @@ def prepare_scenes(scenes: Sequence[MujocoScene]) -> list[MujocoScene]:
     return out
 
 
+def _objects(scene: MujocoScene) -> str:
+    """The scene's objects for an error message: name and kind, movable or a prop."""
+    movable = {o.name for o in scene.scene.movable_objects}
+    return ", ".join(f"{o.name} ({o.kind}, {'movable' if o.name in movable else 'prop'})" for o in scene.scene.objects) or "none"
+
+
+def check_structure(template: MujocoScene, scenes: Sequence[MujocoScene], where: str = "scenes") -> list[MujocoScene]:
+    """``scenes`` with the env's sensors, each checked to share ``template`` 's structure (`StructureError` otherwise)."""
+    key = structure_key(template.model)
+    out = []
+    for i, s in enumerate(scenes):
+        prepared = add_env_sensors(s)
+        if structure_key(prepared.model) != key:
+            raise StructureError(
+                f"{where}[{i}] ({s.scene.name!r}, objects: {_objects(s)}) has another structure than the backend's "
+                f"worlds ({template.scene.name!r}, objects: {_objects(template)}); give it to the env of its "
+                "train.env.backend.group_by_structure group"
+            )
+        out.append(prepared)
+    return out
+
+
 def initial_vectors(scene: MujocoScene) -> tuple[FloatArray, FloatArray]:
     """(nq,) and (nv,) of the scene's initial state (robot at rest on its base pose, objects at their poses)."""
     data = scene.make_data()
@@ -366,6 +411,7 @@ class CpuBackend(PhysicsBackend):
         self.template = prepared[0]
         self.layout = WorldLayout.of(self.template)
         self.num_worlds = n = len(prepared)
+        self._scenes: list[MujocoScene] = list(prepared)
         self._models: list[mujoco.MjModel] = [s.model for s in prepared]
         self._shared = len({id(m) for m in self._models}) == 1
         self._own_models = False
@@ -428,23 +474,27 @@ class CpuBackend(PhysicsBackend):
             sensordata=sensors,
         )
 
-    def step(self, ctrl: FloatArray, substeps: int, wrench: WrenchFn | None = None) -> None:
+    def step(
+        self, ctrl: FloatArray, substeps: int, wrench: WrenchFn | None = None, *, first_ctrl: FloatArray | None = None
+    ) -> None:
         """See `PhysicsBackend.step`."""
         L, n = self.layout, self.num_worlds
         ctrl = _check_rows("ctrl", ctrl, n, L.nu)
+        first = ctrl if first_ctrl is None else _check_rows("first_ctrl", first_ctrl, n, L.nu)
         if substeps < 1:
             raise ValueError(f"substeps: expected at least 1, got {substeps}")
         if wrench is None:
             control, out, sensors = self._buffers(substeps, _CONTROL_PLAIN)
             control[:] = ctrl[:, None, :]
+            control[:, 0] = first
             self._rollout(control, _CONTROL_PLAIN, substeps, out, sensors)
             self._state[:] = out[:, -1]
             self._sensors[:] = sensors[:, -1]
             return
         control, out, sensors = self._buffers(1, _CONTROL_WRENCH)
-        control[:, 0, : L.nu] = ctrl
         xfrc = control[:, 0, L.nu :].reshape(n, L.nbody, 6)
         for s in range(substeps):
+            control[:, 0, : L.nu] = first if s == 0 else ctrl
             w = np.asarray(wrench(s, self.qpos(), self.qvel()), dtype=np.float64)
             if w.shape != (n, len(WRENCH_BODIES), 6):
                 raise ValueError(f"wrench: expected shape ({n}, {len(WRENCH_BODIES)}, 6), got {w.shape}")
@@ -516,6 +566,21 @@ class CpuBackend(PhysicsBackend):
         """World ``world``'s ``MjModel`` (its own copy: edits change that world only)."""
         self._ensure_own_models()
         return self._models[int(_worlds(np.array([world]), self.num_worlds)[0])]
+
+    def world_scene(self, world: int) -> MujocoScene:
+        """See `PhysicsBackend.world_scene`."""
+        return self._scenes[int(_worlds(np.array([world]), self.num_worlds)[0])]
+
+    def set_world_scenes(self, worlds: IntArray, scenes: Sequence[MujocoScene]) -> None:
+        """See `PhysicsBackend.set_world_scenes` (each world gets its own copy of the scene's ``MjModel``)."""
+        w = _worlds(worlds, self.num_worlds)
+        if len(scenes) != len(w):
+            raise ValueError(f"scenes: expected {len(w)} (one per world), got {len(scenes)}")
+        prepared = check_structure(self.template, scenes)
+        self._ensure_own_models()
+        for i, scene in zip(w.tolist(), prepared, strict=True):
+            self._scenes[i] = scene
+            self._models[i] = copy.copy(scene.model)
 
     def set_model_field(self, name: str, values: FloatArray, worlds: IntArray | None = None) -> None:
         """See `PhysicsBackend.set_model_field`."""

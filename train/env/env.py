@@ -8,17 +8,27 @@ the reward (a pluggable function), resets the worlds that are done (a new `Episo
 the `EpisodeSource`) and builds the observations through the shared cores
 (`oc_drake.observation`, `oc_drake.contact_flow`): the same vectors the Drake diagram builds.
 
-The timing copies a MuJoCo decimation loop: the action computed from the state at tick ``k``
-drives the 4 physics steps from ``k`` to ``k + 1``; the observation at ``k + 1`` is built from
-the state then and the reference frame ``k + 1``.
+The reward is the paper's (`train.env.reward.PaperReward` by default), the terminations
+`train.rewards.compute_terminations` (a fall, the object far from its reference) and the end
+of the reference (a time-out). Domain randomization plugs in through `DomainRandomization`
+(`train.env.domain.PaperRandomization` is the paper's): per-world model fields at a reset,
+pushes after a step, and two joint offsets the env applies itself (the encoder bias on the
+observed joint positions, the default joint offset on the absolute actions' nominal pose and
+on the observation's reference pose).
+
+The timing copies the Drake diagram: the action computed from the state at tick ``k`` drives
+the physics steps from ``k + 1 physics step`` to ``k + 1``; the first physics step after the
+tick still holds the previous tick's targets, as Drake's discrete plant applies a new action
+one plant step after the tick (`EnvConfig.action_latency_steps`; the parity tests pin it).
+The observation at ``k + 1`` is built from the state then and the reference frame ``k + 1``.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -28,7 +38,7 @@ from numpy.typing import NDArray
 from oc_drake.actions import ACTION_MODES, joint_targets
 from oc_drake.adapters import MujocoRobotAdapter
 from oc_drake.assist import AssistGains
-from oc_drake.contact_flow import FlowTargets, sample_flow_vector, torso_pose
+from oc_drake.contact_flow import OFFSETS, FlowTargets, sample_flow_vector, torso_pose
 from oc_drake.models import g1
 from oc_drake.models.mujoco_builder import BASE_JOINT
 from oc_drake.observation import (
@@ -41,13 +51,14 @@ from oc_drake.observation import (
     policy_observation,
     push_history,
 )
-from oc_drake.spatial import quat_to_rotation
+from oc_drake.spatial import quat_to_rotation, rotation_to_quat
 from oc_drake.state import BodyPoses, RobotState
 from oc_drake.timing import CONTROL_PERIOD_S, PHYSICS_TIME_STEP_S, SUBSTEPS
 from train.env.amp import AMP_FRAME_SIZE, AMP_HISTORY, amp_frame
 from train.env.assist import assist_xfrc, pelvis_wrench_batch
 from train.env.backend import PhysicsBackend
 from train.env.episodes import Episode, EpisodeSource
+from train.rewards import TerminationConfig, compute_terminations
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -68,6 +79,7 @@ class StepData:
         reference_frame: (N, 49) the reference at the new tick in the `oc_drake.contact_flow`
             frame layout, world frame: per tracked body its position (m) and 6D rotation, then the
             4 contact flags.
+        reference_body_quaternions: (N, 5, 4) the same bodies' reference orientations (w, x, y, z).
         reference_joint_positions: (N, 29) the reference's joints at the new tick, rad.
         reference_pelvis: (N, 13) the reference's pelvis position, quaternion, linear and angular velocity.
         object_pose: (N, 7) the active object's position and quaternion (identity where there is none).
@@ -86,6 +98,7 @@ class StepData:
     bodies: BodyPoses
     previous_body_positions: FloatArray
     reference_frame: FloatArray
+    reference_body_quaternions: FloatArray
     reference_joint_positions: FloatArray
     reference_pelvis: FloatArray
     object_pose: FloatArray
@@ -100,42 +113,46 @@ class StepData:
     dt: float
 
 
-RewardFn = Callable[[StepData], FloatArray]
-"""``reward(step) -> (N,)`` the reward of each world for the step just taken."""
+class RewardTerms(Protocol):
+    """What a reward function may return instead of a bare array: the total and its weighted parts.
+
+    `train.rewards.RewardBreakdown` is one. The env logs the mean of each weighted term over the
+    worlds in ``extras["log"]`` as ``reward/<name>``.
+    """
+
+    @property
+    def total(self) -> Any:
+        """(N,) the reward."""
+        ...
+
+    @property
+    def weighted(self) -> dict[str, Any]:
+        """Each term's (N,) contribution to ``total``."""
+        ...
 
 
-def placeholder_alive_reward(step: StepData) -> FloatArray:
-    """(N,) 1.0 for every world: a stand-in until the CF-Track reward terms are plugged in."""
-    return np.ones(len(step.action))
+RewardFn = Callable[[StepData], "FloatArray | RewardTerms"]
+"""``reward(step) -> (N,)`` the reward of each world for the step just taken (or a `RewardTerms`)."""
 
 
 class DomainRandomization(Protocol):
-    """Hooks for domain randomization (the samplers live elsewhere)."""
+    """Hooks for domain randomization (`train.env.domain.PaperRandomization` is the paper's)."""
 
-    def on_reset(self, backend: PhysicsBackend, worlds: IntArray, rng: np.random.Generator) -> None:
-        """Before worlds ``worlds`` start a new episode: set their model parameters (`PhysicsBackend.set_model_field`)."""
+    def on_reset(self, backend: PhysicsBackend, worlds: IntArray, rng: np.random.Generator, episodes: Sequence[Episode]) -> None:
+        """Before worlds ``worlds`` start ``episodes`` (their scenes installed): set their model parameters."""
         ...
 
     def on_step(self, backend: PhysicsBackend, episode_ticks: NDArray[np.int64], rng: np.random.Generator) -> None:
         """After each policy step's physics, before the state is read: e.g. pushes (`PhysicsBackend.set_qvel`)."""
         ...
 
+    def joint_offsets(self) -> tuple[FloatArray, FloatArray]:
+        """(N, 29) encoder bias and (N, 29) default joint offset of every world now, rad.
 
-@dataclass(frozen=True)
-class TerminationConfig:
-    """When an episode ends early (a failure) or is cut (a time-out).
-
-    Attributes:
-        max_pelvis_height_error: a fall when the pelvis height is further than this from the
-            reference's, m.
-        max_tilt: a fall when the pelvis's z axis leans further than this from the vertical, rad.
-        max_object_distance: a failure when the active object is further than this from its
-            reference position, m.
-    """
-
-    max_pelvis_height_error: float = 0.25
-    max_tilt: float = 1.0
-    max_object_distance: float = 0.5
+        The env adds the encoder bias to the joint positions the policy observes, and the default
+        joint offset to the pose both the observation and the absolute actions are relative to.
+        """
+        ...
 
 
 @dataclass(frozen=True)
@@ -148,9 +165,13 @@ class EnvConfig:
         assist_gains: the assist's gains and bounds.
         initial_assist_scale: every world's assist factor at the start (the curriculum changes it).
         max_episode_s: episodes are cut (a time-out) after this long, s.
-        termination: the early terminations.
+        termination: the early terminations (`train.rewards.TerminationConfig`, the one the
+            rewards module defines).
         seed: the env's random generator seed (episode sampling and the randomization hooks).
         action_clip: actions are clipped to [-action_clip, action_clip] first (``None``: not clipped).
+        action_latency_steps: physics steps after the tick during which the previous targets
+            still hold: 1 copies the Drake diagram (its discrete plant applies a new action one
+            plant step after the tick), 0 a plain MuJoCo decimation loop.
     """
 
     action_mode: str = "absolute"
@@ -161,8 +182,11 @@ class EnvConfig:
     termination: TerminationConfig = field(default_factory=TerminationConfig)
     seed: int = 0
     action_clip: float | None = None
+    action_latency_steps: int = 1
 
     def __post_init__(self) -> None:
+        if self.action_latency_steps not in (0, 1):
+            raise ValueError(f"EnvConfig.action_latency_steps: expected 0 or 1, got {self.action_latency_steps!r}")
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"EnvConfig.action_mode: expected one of {', '.join(ACTION_MODES)}, got {self.action_mode!r}")
         if not (np.isfinite(self.max_episode_s) and self.max_episode_s > 0):
@@ -178,22 +202,23 @@ class _References:
         self.n = n
         self.capacity = 0
         self.frames = np.zeros((n, 0, 49))
+        self.quaternions = np.zeros((n, 0, len(g1.TRACKED_BODIES), 4))
         self.joints = np.zeros((n, 0, g1.NUM_JOINTS))
         self.feedforward = np.zeros((n, 0, g1.NUM_JOINTS))
         self.pelvis = np.zeros((n, 0, 13))
         self.objects = np.zeros((n, 0, 7))
         self.length = np.ones(n, dtype=np.int64)
-        self._packed: dict[int, tuple[Any, FloatArray]] = {}
+        self._packed: dict[int, tuple[Any, FloatArray, FloatArray]] = {}
 
-    def _pack(self, reference: Any) -> FloatArray:
-        """The reference's `FlowTargets` frames, packed once per reference object."""
+    def _pack(self, reference: Any) -> tuple[FloatArray, FloatArray]:
+        """The reference's `FlowTargets` frames and tracked-body quaternions, packed once per reference object."""
         hit = self._packed.get(id(reference))
         if hit is None or hit[0] is not reference:
             if len(self._packed) > 4096:
                 self._packed.clear()
-            hit = (reference, FlowTargets.from_reference(reference).frames)
+            hit = (reference, FlowTargets.from_reference(reference).frames, rotation_to_quat(reference.body_rotations))
             self._packed[id(reference)] = hit
-        return hit[1]
+        return hit[1], hit[2]
 
     def _grow(self, capacity: int) -> None:
         def pad(a: FloatArray) -> FloatArray:
@@ -202,21 +227,30 @@ class _References:
             return np.concatenate([a, np.repeat(a[:, -1:], capacity - a.shape[1], axis=1)], axis=1)
 
         self.frames, self.joints, self.feedforward = pad(self.frames), pad(self.joints), pad(self.feedforward)
-        self.pelvis, self.objects = pad(self.pelvis), pad(self.objects)
+        self.pelvis, self.objects, self.quaternions = pad(self.pelvis), pad(self.objects), pad(self.quaternions)
         self.capacity = capacity
 
-    def set(self, world: int, episode: Episode) -> None:
+    def set(self, world: int, episode: Episode, window: int) -> int:
+        """Put ``episode`` 's frames from its start frame on (at most ``window`` of them) in row ``world``; returns the start frame.
+
+        The env's tick of that world counts from the start frame: an episode is cut after
+        `TrackingEnv.max_episode_length` steps, so a window of that plus the flow's look-ahead
+        holds every frame it can read (a reference of 8,000 frames is not copied whole per reset).
+        """
         ref = episode.reference
-        T = ref.num_frames
+        start = min(max(int(episode.start_frame), 0), ref.num_frames - 1)
+        stop = min(ref.num_frames, start + window)
+        T = stop - start
         if T > self.capacity:
             self._grow(T)
-        packed = self._pack(ref)
+        packed, quaternions = self._pack(ref)
 
         def put(target: FloatArray, values: FloatArray) -> None:
-            target[world, :T] = values
-            target[world, T:] = values[-1]
+            target[world, :T] = values[start:stop]
+            target[world, T:] = values[stop - 1]
 
         put(self.frames, packed)
+        put(self.quaternions, quaternions)
         put(self.joints, ref.joint_positions)
         put(self.feedforward, episode.track.feedforward)
         put(self.pelvis, episode.track.pelvis_targets)
@@ -226,6 +260,7 @@ class _References:
             self.objects[world] = 0.0
             self.objects[world, :, 3] = 1.0
         self.length[world] = T
+        return start
 
     def targets(self) -> FlowTargets:
         return FlowTargets(self.frames, self.length)
@@ -246,12 +281,15 @@ class TrackingEnv:
       reference end or `EnvConfig.max_episode_s`, not a failure), ``"terminations"`` (N,) bool
       (failures: a fall, the object lost), ``"amp_obs"`` (N, 410: 10 AMP frames of 41 newest
       first, `train.env.amp`, at the state the step reached, before any reset) and ``"log"`` (a
-      dict of floats: this step's termination rates). After a reset the AMP history restarts
+      dict of floats: this step's termination rates, ``reward/<term>`` the mean weighted value
+      of each reward term when the reward function returns them, ``reward/total``, and
+      ``assist_scale`` the mean assist factor). After a reset the AMP history restarts
       from the new state's frame, with the reference's contact flags (no physics step has
       measured contacts yet). The observations are a plain dict; rsl-rl
       3 and later take a ``tensordict.TensorDict(observations, batch_size=[N])``.
     - ``reset()``: every world starts a new episode; returns the observations (as above).
     - ``get_observations()``: the last observations.
+    - ``set_assist_scale(scale)``: every world's assist factor (a float, or (N,)): the curriculum.
 
     Attributes:
         num_envs: N.
@@ -269,7 +307,7 @@ class TrackingEnv:
         backend: the N worlds.
         episodes: where each world's episodes come from.
         config: the settings.
-        reward: the reward function (default `placeholder_alive_reward`).
+        reward: the reward function (default `train.env.reward.PaperReward`, the paper's table).
         randomization: domain-randomization hooks (none by default).
         device: the tensors' device (default: the backend's, CPU for `CpuBackend`).
     """
@@ -282,24 +320,30 @@ class TrackingEnv:
         episodes: EpisodeSource,
         config: EnvConfig | None = None,
         *,
-        reward: RewardFn = placeholder_alive_reward,
+        reward: RewardFn | None = None,
         randomization: DomainRandomization | None = None,
         device: torch.device | str | None = None,
     ) -> None:
         self.backend = backend
         self.episodes = episodes
         self.cfg = config or EnvConfig()
+        if reward is None:
+            from train.env.reward import PaperReward
+
+            reward = PaperReward()
         self.reward_fn = reward
         self.randomization = randomization
         self.device = torch.device(device if device is not None else getattr(backend, "device", "cpu"))
         self.spec = ObservationSpec()
         self.num_envs = n = backend.num_worlds
         self.max_episode_length = int(round(self.cfg.max_episode_s / CONTROL_PERIOD_S))
+        self._window = self.max_episode_length + max(OFFSETS) + 2
         self.rng = np.random.default_rng(self.cfg.seed)
         L = backend.layout
         self._adapter = MujocoRobotAdapter(backend.template.model, BASE_JOINT)
         self._refs = _References(n)
         self._tick = np.zeros(n, dtype=np.int64)
+        self._start_frame = np.zeros(n, dtype=np.int64)
         self._episode_length = np.zeros(n, dtype=np.int64)
         self._episode_length_t = torch.from_numpy(self._episode_length)
         self._active = np.full(n, -1, dtype=np.int64)
@@ -310,10 +354,14 @@ class TrackingEnv:
         self._history = np.zeros((n, HISTORY, FRAME_OBS_SIZE))
         self._amp_history = np.zeros((n, AMP_HISTORY, AMP_FRAME_SIZE))
         self._ctrl = np.zeros((n, L.nu))
+        self._previous_ctrl = np.zeros((n, L.nu))
+        self._encoder_bias = np.zeros((n, g1.NUM_JOINTS))
+        self._default_offset = np.zeros((n, g1.NUM_JOINTS))
         self._body_positions = np.zeros((n, len(g1.TRACKED_BODIES), 3))
         self._com_offsets = backend.model_field("body_ipos")[:, L.wrench_body_ids]
         self._lower, self._upper = g1.joint_limits()
         self._observations: dict[str, torch.Tensor] = {}
+        self._arrays: dict[str, FloatArray] = {}
         self.profile: dict[str, float] = {}
 
     @property
@@ -325,6 +373,26 @@ class TrackingEnv:
     def episode_length_buf(self, value: torch.Tensor) -> None:
         # rsl-rl's runner assigns random lengths at the start (init_at_random_ep_len): copy them in.
         self._episode_length[:] = torch.as_tensor(value).detach().to("cpu", torch.int64).numpy()
+
+    def set_assist_scale(self, scale: float | FloatArray | torch.Tensor) -> None:
+        """Set every world's assist factor: one float for all, or (N,) one per world (finite, >= 0)."""
+        if isinstance(scale, torch.Tensor):
+            scale = scale.detach().to("cpu", torch.float64).numpy()
+        a = np.asarray(scale, dtype=np.float64)
+        if a.shape not in ((), (self.num_envs,)):
+            raise ValueError(f"scale: expected a float or shape ({self.num_envs},), got shape {a.shape}")
+        if not np.all(np.isfinite(a)) or np.any(a < 0):
+            raise ValueError(f"scale: expected finite values >= 0, got values in [{a.min()}, {a.max()}]")
+        self.assist_scale[:] = a
+
+    @property
+    def reference_frame(self) -> NDArray[np.int64]:
+        """(N,) each world's reference frame now (its episode's start frame plus the ticks since)."""
+        return self._start_frame + self._tick
+
+    def observation_arrays(self) -> dict[str, FloatArray]:
+        """The last observations as float64 numpy arrays (``policy`` (N, 1229), ``critic`` (N, 1241)), before the float32 cast."""
+        return {k: v.copy() for k, v in self._arrays.items()}
 
     # -- profiling -----------------------------------------------------------------------------
 
@@ -343,25 +411,37 @@ class TrackingEnv:
     # -- episodes ------------------------------------------------------------------------------
 
     def _start_episodes(self, worlds: IntArray) -> None:
-        """New episodes for ``worlds``: randomization hook, reference buffers, backend state."""
+        """New episodes for ``worlds``: their scenes, the randomization hook, reference buffers, backend state."""
         if len(worlds) == 0:
             return
         L = self.backend.layout
+        episodes = [self.episodes.episode(w, self.rng) for w in worlds.tolist()]
+        swap = [(w, ep.scene) for w, ep in zip(worlds.tolist(), episodes, strict=True) if ep.scene is not None]
+        swap = [(w, sc) for w, sc in swap if sc is not self.backend.world_scene(w)]
+        if swap:
+            self.backend.set_world_scenes(np.array([w for w, _ in swap], dtype=np.intp), [sc for _, sc in swap])
         if self.randomization is not None:
-            self.randomization.on_reset(self.backend, worlds, self.rng)
+            self.randomization.on_reset(self.backend, worlds, self.rng, episodes)
+            bias, offset = self.randomization.joint_offsets()
+            self._encoder_bias[worlds] = np.asarray(bias)[worlds]
+            self._default_offset[worlds] = np.asarray(offset)[worlds]
+        if swap or self.randomization is not None:
             self._com_offsets = self.backend.model_field("body_ipos")[:, L.wrench_body_ids]
         qpos = np.zeros((len(worlds), L.nq))
         qvel = np.zeros((len(worlds), L.nv))
-        for k, w in enumerate(worlds.tolist()):
-            ep = self.episodes.episode(w, self.rng)
+        for k, (w, ep) in enumerate(zip(worlds.tolist(), episodes, strict=True)):
             if ep.object_poses.shape != (L.num_objects, 7):
                 raise ValueError(
                     f"episode for world {w}: object_poses has shape {ep.object_poses.shape}, the backend's scene has "
                     f"{L.num_objects} movable objects ({', '.join(L.object_names) or 'none'})"
                 )
-            self._refs.set(w, ep)
-            frame = min(max(int(ep.start_frame), 0), ep.reference.num_frames - 1)
-            self._tick[w] = frame
+            if self.cfg.action_mode == "residual" and not ep.track.has_feedforward:
+                raise ValueError(
+                    f"episode for world {w}: its track has no feedforward (ReferenceTrack.kinematic), which residual "
+                    "actions need: build the source with feedforward=True"
+                )
+            self._start_frame[w] = self._refs.set(w, ep, self._window)
+            self._tick[w] = 0
             self._active[w] = -1 if ep.active_object is None else int(ep.active_object)
             self._half_extents[w] = ep.half_extents[ep.active_object] if ep.active_object is not None else 0.0
             self._domain[w] = ep.domain_id
@@ -371,6 +451,20 @@ class TrackingEnv:
         self.backend.reset(worlds, qpos, qvel)
         self._episode_length[worlds] = 0
         self._last_action[worlds] = 0.0
+        # What the PD targets were "before" the first tick: the zero action's (Drake's executor starts at the nominal pose).
+        held = np.zeros((len(worlds), L.nu))
+        held[:, L.actuator_of_joint] = self._targets(np.zeros((len(worlds), g1.NUM_JOINTS)), worlds)
+        self._previous_ctrl[worlds] = held
+
+    def _targets(self, actions: FloatArray, worlds: IntArray | None = None) -> FloatArray:
+        """(W, 29) PD targets, canonical order, of ``actions`` (W, 29) in worlds ``worlds`` (all by default) at their ticks."""
+        rows = np.arange(self.num_envs) if worlds is None else worlds
+        if self.cfg.action_mode == "residual":
+            k = self._tick[rows]
+            return joint_targets(
+                actions, "residual", reference_positions=self._refs.joints[rows, k], feedforward=self._refs.feedforward[rows, k]
+            )
+        return joint_targets(actions, "absolute") + self._default_offset[rows]
 
     # -- measurements --------------------------------------------------------------------------
 
@@ -399,7 +493,11 @@ class TrackingEnv:
         state, bodies = m["state"], m["bodies"]
         obj = ObjectPose(m["object_pose"][:, :3], m["object_pose"][:, 3:], self._half_extents, m["present"])
         with self._timed("observation"):
-            frame = frame_observation(state, bodies, obj, self._last_action)
+            observed = state
+            if self.randomization is not None:
+                # The encoder's reading, relative to the (offset) default pose the observation subtracts.
+                observed = replace(state, joint_positions=state.joint_positions + self._encoder_bias - self._default_offset)
+            frame = frame_observation(observed, bodies, obj, self._last_action)
             self._history = push_history(self._history, frame)
             if len(worlds_reset):
                 self._history[worlds_reset] = frame[worlds_reset, None, :]
@@ -409,6 +507,7 @@ class TrackingEnv:
         with self._timed("observation"):
             policy = policy_observation(flow, self._history)
             critic = np.concatenate([policy, critic_extras(state, bodies, flow)], axis=-1)
+            self._arrays = {"policy": policy, "critic": critic}
         with self._timed("to_torch"):
             self._observations = {"policy": self._to_torch(policy), "critic": self._to_torch(critic)}
         return self._observations
@@ -469,25 +568,42 @@ class TrackingEnv:
 
         return wrench
 
+    def _reward(self, step: StepData) -> tuple[FloatArray, dict[str, float]]:
+        """The reward function's (N,) total and, when it gives them, the means of its weighted terms."""
+        out = self.reward_fn(step)
+        log: dict[str, float] = {}
+        total: Any
+        if isinstance(out, np.ndarray | torch.Tensor | list | tuple | float | int):
+            total = out
+        else:
+            total = out.total
+            for name, value in out.weighted.items():
+                log[f"reward/{name}"] = float(np.mean(_numpy(value)))
+        reward = np.asarray(_numpy(total), dtype=np.float64)
+        n = self.num_envs
+        if reward.shape != (n,):
+            raise ValueError(f"reward function: expected shape ({n},), got {reward.shape}")
+        if log:
+            log["reward/total"] = float(reward.mean())
+        return reward, log
+
     def step(self, actions: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, dict[str, Any]]:
         """One policy step of every world (see the class docstring for the shapes)."""
         if not self._observations:
             self.reset()
         n = self.num_envs
         rows = np.arange(n)
+        L = self.backend.layout
         with self._timed("actions"):
             a = self._actions(actions)
             k = self._tick
-            if self.cfg.action_mode == "residual":
-                targets = joint_targets(
-                    a, "residual", reference_positions=self._refs.joints[rows, k], feedforward=self._refs.feedforward[rows, k]
-                )
-            else:
-                targets = joint_targets(a, "absolute")
-            self._ctrl[:, self.backend.layout.actuator_of_joint] = targets
+            targets = self._targets(a)
+            self._ctrl[:, L.actuator_of_joint] = targets
         with self._timed("physics"):
             assist_on = self.cfg.assist and bool(np.any(self.assist_scale > 0))
-            self.backend.step(self._ctrl, SUBSTEPS, self._wrench(k.copy()) if assist_on else None)
+            first = self._previous_ctrl if self.cfg.action_latency_steps == 1 else None
+            self.backend.step(self._ctrl, SUBSTEPS, self._wrench(k.copy()) if assist_on else None, first_ctrl=first)
+            self._previous_ctrl[:] = self._ctrl
         self._tick = np.minimum(self._tick + 1, self._refs.length - 1)
         self._episode_length += 1
         if self.randomization is not None:
@@ -500,15 +616,12 @@ class TrackingEnv:
         with self._timed("terminations"):
             k = self._tick
             state = m["state"]
-            reference_pelvis = self._refs.pelvis[rows, k]
-            height_error = np.abs(state.base_position[:, 2] - reference_pelvis[:, 2])
-            up = quat_to_rotation(state.base_quaternion)[:, 2, 2]
-            tilt = np.arccos(np.clip(up, -1.0, 1.0))
-            t = self.cfg.termination
-            fall = (height_error > t.max_pelvis_height_error) | (tilt > t.max_tilt)
             object_reference = self._refs.objects[rows, k]
-            distance = np.linalg.norm(m["object_pose"][:, :3] - object_reference[:, :3], axis=-1)
-            lost = (m["present"] > 0) & (distance > t.max_object_distance)
+            ends = compute_terminations(
+                self.cfg.termination, state.base_position, state.base_quaternion, m["object_pose"][:, :3], object_reference[:, :3]
+            )
+            fall = np.asarray(ends.fall, dtype=bool)
+            lost = (m["present"] > 0) & np.asarray(ends.object_far, dtype=bool)
             terminated = fall | lost
             time_out = ((self._tick >= self._refs.length - 1) | (self._episode_length >= self.max_episode_length)) & ~terminated
             done = terminated | time_out
@@ -518,8 +631,9 @@ class TrackingEnv:
                 bodies=m["bodies"],
                 previous_body_positions=self._body_positions,
                 reference_frame=self._refs.frames[rows, k],
+                reference_body_quaternions=self._refs.quaternions[rows, k],
                 reference_joint_positions=self._refs.joints[rows, k],
-                reference_pelvis=reference_pelvis,
+                reference_pelvis=self._refs.pelvis[rows, k],
                 object_pose=m["object_pose"],
                 object_reference=object_reference,
                 object_present=m["present"],
@@ -531,9 +645,7 @@ class TrackingEnv:
                 joint_limits=(self._lower, self._upper),
                 dt=CONTROL_PERIOD_S,
             )
-            reward = np.asarray(self.reward_fn(step), dtype=np.float64)
-            if reward.shape != (n,):
-                raise ValueError(f"reward function: expected shape ({n},), got {reward.shape}")
+            reward, reward_log = self._reward(step)
         with self._timed("amp"):
             self._amp_history = push_history(self._amp_history, self._amp_frames(m, contacts))
             amp_obs = self._amp_history.reshape(n, -1).copy()
@@ -565,11 +677,20 @@ class TrackingEnv:
                     "fall_rate": float(fall.mean()),
                     "object_lost_rate": float(lost.mean()),
                     "time_out_rate": float(time_out.mean()),
+                    "assist_scale": float(self.assist_scale.mean()),
+                    **reward_log,
                 },
             }
             rewards = self._to_torch(reward)
             dones = torch.from_numpy(done.copy()).to(self.device)
         return observations, rewards, dones, extras
+
+
+def _numpy(value: Any) -> FloatArray:
+    """A numpy view of a numpy array, a torch tensor (moved to the host) or a number."""
+    if isinstance(value, torch.Tensor):
+        return value.detach().to("cpu", torch.float64).numpy()
+    return np.asarray(value, dtype=np.float64)
 
 
 def _merge_state(state: RobotState, sub: RobotState, rows: IntArray) -> RobotState:

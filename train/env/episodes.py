@@ -6,16 +6,20 @@ to start at, and what the env precomputes once per reference rather than per tic
 (`ReferenceTrack`: the static feedforward of the residual action mode and the assist's
 pelvis targets, both from `oc_drake.assist.AssistedController`).
 
-`StandSource` is the one source here: hold the scene's initial standing pose (a
-`oc_drake.reference.hold_reference`, feet in contact, the scene's objects held where they
-start). Reference libraries and motion clips plug in as other `EpisodeSource` s.
+`StandSource` holds the scene's initial standing pose (a `oc_drake.reference.hold_reference`,
+feet in contact, the scene's objects held where they start). The sources of CF-Gen plans,
+motion clips and walks are in `train.env.sources`.
+
+An episode may bring its own scene (`Episode.scene`: a library plan's scene, with its object
+sizes, masses and props): the env installs it in the world (`PhysicsBackend.set_world_scenes`)
+before the reset. It must have the backend's structure (`train.env.backend.structure_key`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,8 +27,12 @@ from numpy.typing import NDArray
 from oc_drake.assist import AssistedController
 from oc_drake.models.scene import SceneSpec
 from oc_drake.reference import Keyframe, Reference, hold_reference
+from oc_drake.spatial import quat_to_rotation, rotation_log
 from oc_drake.state import RobotState
 from oc_drake.timing import CONTROL_PERIOD_S
+
+if TYPE_CHECKING:
+    from oc_drake.models.mujoco_builder import MujocoScene
 
 FloatArray = NDArray[np.float64]
 
@@ -36,13 +44,33 @@ class ReferenceTrack:
     Attributes:
         feedforward: (T, 29) static joint torques holding each frame's pose (feet loaded as its
             contact flags say, a grasped object squeezed), N m: the residual action mode's
-            ``feedforward`` (`oc_drake.actions.residual_targets`).
+            ``feedforward`` (`oc_drake.actions.residual_targets`); zeros when ``has_feedforward``
+            is false.
         pelvis_targets: (T, 13) the assist's pelvis target per frame (position 3 m, quaternion 4,
             linear and angular velocity 3 + 3, world): `oc_drake.assist.AssistCommand.pelvis`.
+        has_feedforward: whether ``feedforward`` was computed (`of`, `constant`) or left at zero
+            (`kinematic`: enough for absolute actions; the env refuses it in residual mode).
     """
 
     feedforward: FloatArray
     pelvis_targets: FloatArray
+    has_feedforward: bool = True
+
+    @staticmethod
+    def kinematic(reference: Reference) -> ReferenceTrack:
+        """The pelvis targets of every frame without the feedforward (batched: about 10 us a frame).
+
+        The same targets as `oc_drake.assist.AssistedController` 's: the frame's pelvis pose, the
+        forward difference to the next frame's position, and ``log(R_{k+1} R_k^T) / dt`` (zero at the last frame).
+        """
+        T, dt = reference.num_frames, reference.dt
+        p, quat = reference.pelvis_position, reference.pelvis_quaternion
+        nxt = np.minimum(np.arange(T) + 1, T - 1)
+        R = quat_to_rotation(quat)
+        v = (p[nxt] - p) / dt
+        w = rotation_log(R[nxt] @ np.swapaxes(R, -1, -2)) / dt
+        pelvis = np.concatenate([p, quat, v, w], axis=1)
+        return ReferenceTrack(np.zeros((T, reference.joint_positions.shape[1])), pelvis, has_feedforward=False)
 
     @staticmethod
     def of(reference: Reference, controller: AssistedController) -> ReferenceTrack:
@@ -77,6 +105,10 @@ class Episode:
             when there is no active object).
         half_extents: (M, 3) bounding-box half extents of each movable object, m.
         domain_id: the AMP domain identifier of this episode (the AMP frame's last value).
+        scene: the world's scene for this episode (``None``: the world keeps the one it has);
+            of the backend's structure, with the env's sensors (`train.env.backend.add_env_sensors`).
+        object_kinds: (M,) the friction class (`train.randomization.ObjectTaskKind`) of each
+            movable object, for domain randomization (empty: ``default`` for every object).
     """
 
     robot: RobotState
@@ -88,6 +120,8 @@ class Episode:
     object_reference: FloatArray | None
     half_extents: FloatArray
     domain_id: float = 0.0
+    scene: MujocoScene | None = None
+    object_kinds: tuple[str, ...] = ()
 
 
 class EpisodeSource(Protocol):

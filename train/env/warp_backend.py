@@ -40,6 +40,7 @@ from train.env.backend import (
     WrenchFn,
     _check_rows,
     _worlds,
+    check_structure,
     initial_vectors,
     prepare_scenes,
 )
@@ -102,6 +103,8 @@ class WarpBackend(PhysicsBackend):
         self.template = prepared[0]
         self.layout = L = WorldLayout.of(self.template)
         self.num_worlds = n = len(prepared)
+        self._scenes = list(prepared)
+        self._shared_values: dict[str, np.ndarray] = {}
         self.wp_device = wp.get_device(device) if device is not None else wp.get_preferred_device()
         self.device = wp.device_to_torch(self.wp_device)
         mjm = self.template.model
@@ -174,27 +177,49 @@ class WarpBackend(PhysicsBackend):
 
     # -- stepping ------------------------------------------------------------------------------
 
-    def step(self, ctrl: FloatArray | torch.Tensor, substeps: int, wrench: WrenchFn | None = None) -> None:
+    def _set_ctrl(self, name: str, ctrl: FloatArray | torch.Tensor) -> None:
+        n, L = self.num_worlds, self.layout
+        if isinstance(ctrl, torch.Tensor):
+            if tuple(ctrl.shape) != (n, L.nu):
+                raise ValueError(f"{name}: expected shape ({n}, {L.nu}), got {tuple(ctrl.shape)}")
+            self._t["ctrl"].copy_(ctrl)
+        else:
+            self._t["ctrl"].copy_(torch.as_tensor(_check_rows(name, ctrl, n, L.nu), dtype=torch.float32))
+
+    def step(
+        self,
+        ctrl: FloatArray | torch.Tensor,
+        substeps: int,
+        wrench: WrenchFn | None = None,
+        *,
+        first_ctrl: FloatArray | torch.Tensor | None = None,
+    ) -> None:
         """See `PhysicsBackend.step`. ``ctrl`` may be a torch tensor on the device (no copy from the host).
 
         With a ``wrench``, each physics step is one launch and the wrench function gets host copies
         of qpos and qvel (the assist's wrench is numpy): a device-to-host copy per physics step.
+        With ``first_ctrl``, the first physics step is a launch of its own (then the other ``substeps - 1``).
         """
-        n, L = self.num_worlds, self.layout
+        L = self.layout
         if substeps < 1:
             raise ValueError(f"substeps: expected at least 1, got {substeps}")
-        if isinstance(ctrl, torch.Tensor):
-            if tuple(ctrl.shape) != (n, L.nu):
-                raise ValueError(f"ctrl: expected shape ({n}, {L.nu}), got {tuple(ctrl.shape)}")
-            self._t["ctrl"].copy_(ctrl)
-        else:
-            self._t["ctrl"].copy_(torch.as_tensor(_check_rows("ctrl", ctrl, n, L.nu), dtype=torch.float32))
         if wrench is None:
             self._t["xfrc_applied"].zero_()
+            if first_ctrl is not None:
+                self._set_ctrl("first_ctrl", first_ctrl)
+                self._launch(1)
+                if substeps == 1:
+                    return
+                substeps -= 1
+            self._set_ctrl("ctrl", ctrl)
             self._launch(substeps)
             return
         ids = torch.as_tensor(L.wrench_body_ids, device=self.device)
         for s in range(substeps):
+            self._set_ctrl(
+                "first_ctrl" if s == 0 and first_ctrl is not None else "ctrl",
+                first_ctrl if s == 0 and first_ctrl is not None else ctrl,
+            )
             w = np.asarray(wrench(s, self.qpos(), self.qvel()), dtype=np.float64)
             self._t["xfrc_applied"][:, ids] = torch.as_tensor(w, dtype=torch.float32, device=self.device)
             with wp.ScopedDevice(self.wp_device):
@@ -256,15 +281,54 @@ class WarpBackend(PhysicsBackend):
             _check_rows("qvel", qvel, len(w_np), self.layout.nv), dtype=torch.float32, device=self.device
         )
 
+    def world_scene(self, world: int) -> Any:
+        """See `PhysicsBackend.world_scene`."""
+        return self._scenes[int(_worlds(np.array([world]), self.num_worlds)[0])]
+
+    def set_world_scenes(self, worlds: IntArray, scenes: Sequence[Any]) -> None:
+        """See `PhysicsBackend.set_world_scenes`: every batched field is written; a field that differs and is not batched raises `KeyError`."""
+        w = _worlds(worlds, self.num_worlds)
+        if len(scenes) != len(w):
+            raise ValueError(f"scenes: expected {len(w)} (one per world), got {len(scenes)}")
+        prepared = check_structure(self.template, scenes)
+        mjm = self.template.model
+        for name in _batchable_fields():
+            value = getattr(mjm, name, None)
+            if not isinstance(value, np.ndarray):
+                continue
+            new = np.stack([getattr(s.model, name) for s in prepared])
+            if name in self._batched:
+                self.set_model_field(name, new, w)
+            elif any(not np.array_equal(row, value) for row in new):
+                raise KeyError(
+                    f"set_world_scenes: {name!r} differs from the first world's and is not held per world; name it in WarpBackend(batched_fields=...)"
+                )
+        for i, scene in zip(w.tolist(), prepared, strict=True):
+            self._scenes[i] = scene
+
     def set_model_field(self, name: str, values: FloatArray, worlds: IntArray | None = None) -> None:
-        """See `PhysicsBackend.set_model_field` (``name`` must be batched: ``batched_fields`` at construction)."""
-        if name not in self._batched:
-            raise KeyError(f"set_model_field: {name!r} is not held per world; name it in WarpBackend(batched_fields=...)")
+        """See `PhysicsBackend.set_model_field`.
+
+        ``name`` must be batched (``batched_fields`` at construction), except for a field set to one
+        value in every world at once (e.g. ``geom_priority``), which is written to the shared field.
+        """
         w_np = _worlds(worlds, self.num_worlds)
-        template = getattr(self.template.model, name)
+        template = getattr(self.template.model, name, None)
+        if not isinstance(template, np.ndarray):
+            raise KeyError(f"set_model_field: {name!r} is not an array field of MjModel")
         v = np.asarray(values)
         if v.shape != (len(w_np),) + template.shape:
             raise ValueError(f"set_model_field({name!r}): expected shape {(len(w_np),) + template.shape}, got {v.shape}")
+        if name not in self._batched:
+            shared = len(np.unique(w_np)) == self.num_worlds and all(np.array_equal(row, v[0]) for row in v)
+            current = self.model_field(name)
+            if not shared and not all(np.array_equal(v[k], current[i]) for k, i in enumerate(w_np.tolist())):
+                raise KeyError(f"set_model_field: {name!r} is not held per world; name it in WarpBackend(batched_fields=...)")
+            if shared:
+                field = getattr(self.model, name)
+                field.assign(wp.array(v[0].reshape(field.shape), dtype=field.dtype, device=self.wp_device))
+                self._shared_values[name] = v[0].copy()
+            return
         t = self._field_tensor(name)
         t[torch.as_tensor(w_np, device=self.device)] = torch.as_tensor(
             v.reshape((len(w_np),) + tuple(t.shape[1:])), dtype=t.dtype, device=self.device
@@ -276,5 +340,5 @@ class WarpBackend(PhysicsBackend):
         if not isinstance(template, np.ndarray):
             raise KeyError(f"model_field: {name!r} is not an array field of MjModel")
         if name not in self._batched:
-            return np.repeat(template[None], self.num_worlds, axis=0)
+            return np.repeat(self._shared_values.get(name, template)[None], self.num_worlds, axis=0)
         return self._host(self._field_tensor(name)).reshape((self.num_worlds,) + template.shape)
