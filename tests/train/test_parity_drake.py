@@ -1,0 +1,311 @@
+"""The training env against the Drake diagram: the same state gives the same observation, the same action the same PD
+targets, and a new action first moves a joint at the same physics step in both.
+
+The Drake side is the real policy loop (`build_policy_loop`): CF-Gen's plan, the contact-flow sampler and the
+`PolicyExecutor` with a policy file. The env gets the same plan (its reference), tick, robot state and box pose.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from pydrake.common.eigen_geometry import Quaternion
+from pydrake.math import RigidTransform
+from pydrake.systems.analysis import Simulator
+
+from oc_drake.adapters import DrakeRobotAdapter
+from oc_drake.contact_flow import FLOW_SIZE
+from oc_drake.models import g1
+from oc_drake.models.mujoco_builder import build_mujoco_model
+from oc_drake.observation import ObservationSpec
+from oc_drake.planning.scenarios import random_scenario
+from oc_drake.policy.metadata import executor_metadata
+from oc_drake.policy.model import random_checkpoint
+from oc_drake.policy.onnx_policy import OnnxPolicy
+from oc_drake.spatial import axis_angle_to_rotation, quat_multiply, rotation_to_quat, yaw_quaternion
+from oc_drake.state import RobotState
+from oc_drake.systems.closed_loop import build_policy_loop
+from oc_drake.tasks.stages import single_skill_task
+from oc_drake.timing import CONTROL_PERIOD_S, PHYSICS_TIME_STEP_S
+from train.env.backend import CpuBackend
+from train.env.env import EnvConfig, TrackingEnv
+from train.env.episodes import Episode, ReferenceTrack, StandSource
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return random_scenario("carry-box", 1)
+
+
+@pytest.fixture(scope="module")
+def loop(scenario, tmp_path_factory):
+    scene, goal = scenario
+    checkpoint = random_checkpoint(tmp_path_factory.mktemp("policy") / "random.onnx")
+    built = build_policy_loop(scene, single_skill_task(goal), checkpoint=checkpoint)
+    simulator = Simulator(built.diagram)
+    root = simulator.get_mutable_context()
+    built.scene.set_initial_state(built.scene.plant.GetMyMutableContextFromRoot(root))
+    simulator.Initialize()  # CF-Gen's first plan (an initialization event)
+    return built, simulator
+
+
+@pytest.fixture(scope="module")
+def mscene(scenario):
+    return build_mujoco_model(scenario[0])
+
+
+class _OneEpisode:
+    """An episode source that always gives the same episode."""
+
+    def __init__(self, episode: Episode) -> None:
+        self._episode = episode
+
+    def episode(self, world: int, rng: np.random.Generator) -> Episode:
+        return self._episode
+
+
+def _random_state(rng: np.random.Generator) -> tuple[RobotState, np.ndarray]:
+    """A robot off every special case (joints within limits, moving, base tilted and turned) and a tilted box pose."""
+    lower, upper = g1.joint_limits()
+    margin = 0.1 * (upper - lower)
+    heading = float(rng.uniform(-math.pi, math.pi))
+    tilt = rotation_to_quat(axis_angle_to_rotation([math.cos(heading), math.sin(heading), 0.0], float(rng.uniform(0.2, 0.4))))
+    state = RobotState(
+        base_position=np.array([*rng.uniform(-0.5, 0.5, 2), rng.uniform(0.7, 0.78)]),
+        base_quaternion=quat_multiply(yaw_quaternion(float(rng.uniform(-math.pi, math.pi))), tilt),
+        base_linear_velocity=rng.normal(0.0, 0.3, 3),
+        base_angular_velocity=rng.normal(0.0, 0.5, 3),
+        joint_positions=rng.uniform(lower + margin, upper - margin),
+        joint_velocities=rng.normal(0.0, 0.5, g1.NUM_JOINTS),
+    )
+    box_q = quat_multiply(
+        yaw_quaternion(float(rng.uniform(-math.pi, math.pi))), rotation_to_quat(axis_angle_to_rotation([1.0, 0, 0], 0.2))
+    )
+    box = np.array([*rng.uniform(0.5, 1.0, 2), rng.uniform(0.2, 0.5), *box_q])
+    return state, box
+
+
+def _drake_tick(built, simulator, state: RobotState, box: np.ndarray, tick: int):
+    """Place the state in the diagram at ``tick`` and run the sampler's and the executor's updates of that tick.
+
+    The sampler's flow is written into its state first, so the executor's input is the flow of this
+    tick's state (in a running loop it is the previous tick's: see the last test).
+    """
+    root = simulator.get_mutable_context()
+    plant = built.scene.plant
+    plant_context = plant.GetMyMutableContextFromRoot(root)
+    DrakeRobotAdapter(plant, built.scene.robot).set_state(plant_context, state)
+    plant.SetFreeBodyPose(plant_context, built.scene.objects["box"], RigidTransform(Quaternion(box[3:]), box[:3]))
+    root.SetTime(tick * CONTROL_PERIOD_S)
+    sampler_context = built.sampler.GetMyMutableContextFromRoot(root)
+    sampler_context.SetDiscreteState(built.sampler.EvalUniquePeriodicDiscreteUpdate(sampler_context))
+    ex = built.executor
+    ex_context = ex.GetMyMutableContextFromRoot(root)
+    update = ex.EvalUniquePeriodicDiscreteUpdate(ex_context)
+    flow = ex.contact_flow_input.Eval(ex_context).copy()
+    history = update.get_vector(int(ex._history)).value().copy()
+    action = update.get_vector(int(ex._action)).value().copy()
+    desired = update.get_vector(int(ex._desired)).value().copy()
+    return flow, history, action, desired, update
+
+
+def _env_at(mscene, scene, plan, state, box, tick, record=None):
+    reference = plan.reference
+    episode = Episode(
+        robot=state,
+        object_poses=box[None],
+        reference=reference,
+        start_frame=plan.frame(tick),
+        track=ReferenceTrack.kinematic(reference),
+        active_object=0,
+        object_reference=reference.object_poses[:, reference.object_names.index("box")].copy(),
+        half_extents=np.array([scene.object("box").half_extents]),
+    )
+
+    def reward(step):
+        if record is not None:
+            record.append(step)
+        return np.zeros(1)
+
+    env = TrackingEnv(CpuBackend([mscene], threads=0), _OneEpisode(episode), EnvConfig(), reward=reward)
+    env.reset()
+    return env
+
+
+def _plan(built, simulator):
+    context = built.cf_gen.GetMyContextFromRoot(simulator.get_context())
+    return context.get_abstract_state(int(built.cf_gen._plan_index)).get_value()
+
+
+@pytest.mark.parametrize("seed, tick", [(0, 37), (1, 120)])
+def test_the_same_state_gives_the_same_policy_observation(loop, mscene, scenario, seed, tick):
+    built, simulator = loop
+    state, box = _random_state(np.random.default_rng(seed))
+    plan = _plan(built, simulator)
+    assert plan.frame(tick) < plan.reference.num_frames - 60  # a real look-ahead, not the held last frame
+    flow, history, _, _, _ = _drake_tick(built, simulator, state, box, tick)
+    env = _env_at(mscene, scenario[0], plan, state, box, tick)
+    observed = env.observation_arrays()["policy"][0]
+    spec = ObservationSpec()
+    np.testing.assert_allclose(observed[:FLOW_SIZE], flow, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(observed[FLOW_SIZE:], history, rtol=0, atol=1e-6)
+    # the comparison covers what a state makes: the box in the observation, velocities, a tilted gravity
+    assert np.abs(observed[spec.block("history[0].object_corners").slice]).min() > 1e-3
+    assert np.abs(observed[spec.block("history[0].joint_velocities").slice]).max() > 0.1
+    assert abs(observed[spec.block("history[0].gravity").slice][2] + 1.0) > 1e-2
+    # measured: 4e-16 (the same cores; Drake's and the numpy FK agree to rounding)
+    assert np.abs(observed - np.concatenate([flow, history])).max() < 1e-12
+
+
+def test_the_same_action_gives_the_same_pd_targets_and_torques(loop, mscene, scenario):
+    import mujoco
+
+    built, simulator = loop
+    state, box = _random_state(np.random.default_rng(2))
+    plan = _plan(built, simulator)
+    _, _, action, desired, _ = _drake_tick(built, simulator, state, box, 50)
+    assert np.abs(action).max() > 0.05  # the random policy's action, not zeros
+    steps: list = []
+    env = _env_at(mscene, scenario[0], plan, state, box, 50, record=steps)
+    env.step(torch.as_tensor(action[None], dtype=torch.float32))  # the ONNX action is float32: no rounding
+    np.testing.assert_array_equal(steps[0].joint_targets[0], desired[:29])
+    np.testing.assert_array_equal(desired[29:], 0.0)
+    # MuJoCo's position actuators at those targets give Drake's PD law with the plant's own gains and effort limits
+    m = mscene.model
+    d = mujoco.MjData(m)
+    layout = env.backend.layout
+    env._adapter.to_vectors(state, d.qpos, d.qvel)
+    d.ctrl[layout.actuator_of_joint] = desired[:29]
+    mujoco.mj_forward(m, d)
+    actuators = built.scene.actuators
+    kp = np.array([a.get_controller_gains().p for a in actuators])
+    kd = np.array([a.get_controller_gains().d for a in actuators])
+    effort = np.array([a.effort_limit() for a in actuators])
+    drake_pd = np.clip(
+        kp * (desired[:29] - state.joint_positions) + kd * (desired[29:] - state.joint_velocities), -effort, effort
+    )
+    np.testing.assert_allclose(d.actuator_force[layout.actuator_of_joint], drake_pd, rtol=0, atol=1e-9)
+    assert np.count_nonzero(np.abs(drake_pd) >= effort) > 0  # the clamp is exercised too
+
+
+# ----------------------------------------------------------------------------------------------
+# Timing: when a new action first moves a joint
+
+STEP_TICK = 5
+"""The tick at which the action steps (t = 0.1 s)."""
+JOINT = g1.JOINT_INDEX["left_elbow_joint"]
+STEP_ACTION = np.zeros(g1.NUM_JOINTS)
+STEP_ACTION[JOINT] = 1.0
+
+
+class _StepSession:
+    """An ONNX Runtime session stand-in: zeros until call ``STEP_TICK`` (the tick's update), then `STEP_ACTION`.
+
+    It keeps the contact flow of every observation it is given.
+    """
+
+    def __init__(self, step: bool) -> None:
+        self.step = step
+        self.calls = 0
+        self.flows: list[np.ndarray] = []
+
+    def run(self, names, feeds):
+        (x,) = feeds.values()
+        self.flows.append(np.asarray(x[0, :FLOW_SIZE], dtype=np.float64))
+        out = STEP_ACTION if self.step and self.calls >= STEP_TICK else np.zeros(g1.NUM_JOINTS)
+        self.calls += 1
+        return [out[None].astype(np.float32)]
+
+
+def _drake_joint_trace(scenario, step: bool, ticks: int):
+    """The joint's position after every physics step of the policy loop (``ticks`` control ticks), and the session."""
+    scene, goal = scenario
+    session = _StepSession(step)
+    policy = OnnxPolicy(session=session, metadata=executor_metadata(), path=Path("step-policy.onnx"))
+    built = build_policy_loop(scene, single_skill_task(goal), checkpoint=policy)
+    simulator = Simulator(built.diagram)
+    root = simulator.get_mutable_context()
+    plant = built.scene.plant
+    built.scene.set_initial_state(plant.GetMyMutableContextFromRoot(root))
+    simulator.Initialize()
+    adapter = DrakeRobotAdapter(plant, built.scene.robot)
+    trace, flows_after_tick = [], []
+    steps_per_tick = round(CONTROL_PERIOD_S / PHYSICS_TIME_STEP_S)
+    for i in range(1, ticks * steps_per_tick + 1):
+        simulator.AdvanceTo(round(i * PHYSICS_TIME_STEP_S, 9))  # the state reached by the plant step that left (i - 1) h
+        trace.append(adapter.robot_state(plant.GetMyContextFromRoot(root)).joint_positions[JOINT])
+        if i % steps_per_tick == 1:  # just past tick (i - 1) / 4: the sampler's state holds that tick's flow
+            sampler_context = built.sampler.GetMyContextFromRoot(root)
+            flows_after_tick.append(sampler_context.get_discrete_state(0).value().copy())
+    return np.array(trace), session, flows_after_tick, built
+
+
+class _RecordingBackend(CpuBackend):
+    """`CpuBackend` stepping one physics step per call, keeping the qpos after each."""
+
+    def __init__(self, scenes) -> None:
+        super().__init__(scenes, threads=0)
+        self.trace: list[np.ndarray] = []
+
+    def step(self, ctrl, substeps, wrench=None, *, first_ctrl=None):
+        for s in range(substeps):
+            super().step(first_ctrl if s == 0 and first_ctrl is not None else ctrl, 1)
+            self.trace.append(self.qpos()[0].copy())
+
+
+def _env_joint_trace(scenario, mscene, step: bool, ticks: int, latency: int):
+    backend = _RecordingBackend([mscene])
+    env = TrackingEnv(backend, StandSource(scenario[0]), EnvConfig(action_latency_steps=latency), reward=lambda s: np.zeros(1))
+    env.reset()
+    for k in range(ticks):
+        action = STEP_ACTION if step and k >= STEP_TICK else np.zeros(g1.NUM_JOINTS)
+        env.step(torch.as_tensor(action[None], dtype=torch.float32))
+    column = env._adapter._q_joint[JOINT]
+    return np.array([q[column] for q in backend.trace])
+
+
+def _first_moved_s(held: np.ndarray, stepped: np.ndarray) -> float:
+    """The time (s) of the first state at which the stepped run's joint differs from the held run's (trace[i] is at (i + 1) h)."""
+    moved = np.flatnonzero(np.abs(stepped - held) > 1e-12)
+    assert len(moved), "the step never moved the joint"
+    return round((int(moved[0]) + 1) * PHYSICS_TIME_STEP_S, 9)
+
+
+def test_a_new_action_first_moves_the_joint_one_physics_step_after_the_tick_in_drake_and_in_the_env(scenario, mscene):
+    ticks = STEP_TICK + 3
+    tick_s = STEP_TICK * CONTROL_PERIOD_S
+    held, _, _, _ = _drake_joint_trace(scenario, False, ticks)
+    stepped, session, _, _ = _drake_joint_trace(scenario, True, ticks)
+    assert session.calls >= ticks
+    drake_s = _first_moved_s(held, stepped)
+    # Drake: the plant step that leaves the tick still sees the old desired state (the executor's
+    # update at that tick and the plant's run together, from the state before the tick); the state
+    # after the next plant step is the first to move.
+    assert drake_s == pytest.approx(tick_s + 2 * PHYSICS_TIME_STEP_S)
+    env_s = _first_moved_s(
+        _env_joint_trace(scenario, mscene, False, ticks, 1), _env_joint_trace(scenario, mscene, True, ticks, 1)
+    )
+    assert env_s == drake_s  # the env copies it (EnvConfig.action_latency_steps = 1, the default)
+    # A plain MuJoCo decimation loop would move the joint one physics step (5 ms) earlier than Drake.
+    plain_s = _first_moved_s(
+        _env_joint_trace(scenario, mscene, False, ticks, 0), _env_joint_trace(scenario, mscene, True, ticks, 0)
+    )
+    assert plain_s == pytest.approx(drake_s - PHYSICS_TIME_STEP_S)
+
+
+def test_drake_feeds_the_policy_the_previous_ticks_contact_flow(scenario):
+    # A known difference, pinned: in the diagram the sampler and the executor update at the same
+    # tick from the state before it, so the executor's flow input at tick k is the flow the sampler
+    # computed at tick k - 1 (the reference frame k - 1 in the torso frame of tick k - 1), and zeros
+    # at tick 0. The env (as the paper) observes frame k in the torso frame of tick k.
+    ticks = 6
+    _, session, flows_after_tick, built = _drake_joint_trace(scenario, False, ticks)
+    np.testing.assert_array_equal(session.flows[0], np.zeros(FLOW_SIZE, dtype=np.float32).astype(np.float64))
+    for k in range(1, ticks):
+        np.testing.assert_allclose(session.flows[k], flows_after_tick[k - 1], rtol=0, atol=1e-6)  # float32 observation
+        # what the env would observe at tick k (the sampler's flow of tick k) is not what the executor got
+        assert np.abs(flows_after_tick[k] - session.flows[k]).max() > 5e-3  # measured 8.7 to 8.9 mm (1.0 at tick 1: zeros)
