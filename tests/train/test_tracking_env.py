@@ -20,7 +20,8 @@ from oc_drake.state import BodyPoses
 from train.env.amp import AMP_FRAME_SIZE
 from train.env.backend import CpuBackend
 from train.env.env import EnvConfig, StepData, TrackingEnv
-from train.env.episodes import StandSource
+from train.env.episodes import Episode, StandSource
+from train.randomization import RandomizationConfig, UniformRange
 
 
 @pytest.fixture(scope="module")
@@ -118,6 +119,28 @@ def test_observation_equals_the_cores_on_mujocos_state(spec, mscene, mode):
     assert np.abs(obs["policy"][:, 539 + 138 * 4 : 539 + 138 * 5].numpy()).max() > 0  # the oldest slot holds real frames
 
 
+def _same_seed_twice(make_env, n: int) -> TrackingEnv:
+    """Two envs from ``make_env()`` with one seed, 100 steps of the same random actions: every output equal, bit for bit."""
+    runs = []
+    for _ in range(2):
+        env = make_env()
+        gen = torch.Generator().manual_seed(7)
+        obs = env.reset()
+        out = [obs["policy"].clone()]
+        resets = 0
+        for _ in range(100):
+            obs, rew, dones, extras = env.step(torch.randn(n, 29, generator=gen))
+            out += [obs["policy"].clone(), obs["critic"].clone(), rew.clone(), extras["amp_obs"].clone()]
+            out.append(torch.tensor([v for k, v in sorted(extras["log"].items())]))
+            resets += int(dones.sum())
+        runs.append((out, resets, env))
+    assert runs[0][1] > 0  # falls or time-outs: resets happened
+    assert runs[0][1] == runs[1][1]
+    for a, b in zip(runs[0][0], runs[1][0], strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    return runs[0][2]
+
+
 @pytest.mark.parametrize(
     "config",
     [{"action_mode": "absolute"}, {"action_mode": "residual", "assist": True, "initial_assist_scale": 0.5, "duration_s": 0.5}],
@@ -128,22 +151,42 @@ def test_same_seed_same_observations_and_rewards(spec, mscene, config):
             step.actuator_force**2
         ).sum(-1)
 
-    runs = []
-    for _ in range(2):
-        env = _env(spec, mscene, n=4, reward=reward, **config)
-        gen = torch.Generator().manual_seed(7)
-        obs = env.reset()
-        out = [obs["policy"].clone()]
-        resets = 0
-        for _ in range(100):
-            obs, rew, dones, extras = env.step(torch.randn(4, 29, generator=gen))
-            out += [obs["policy"].clone(), obs["critic"].clone(), rew.clone(), extras["amp_obs"].clone()]
-            resets += int(dones.sum())
-        runs.append((out, resets))
-    assert runs[0][1] > 0  # falls or time-outs: resets happened
-    assert runs[0][1] == runs[1][1]
-    for a, b in zip(runs[0][0], runs[1][0], strict=True):
-        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    _same_seed_twice(lambda: _env(spec, mscene, n=4, reward=reward, **config), 4)
+
+
+def test_same_seed_same_run_with_the_paper_reward_randomization_and_a_library(small_library):
+    from train.env.domain import PaperRandomization
+    from train.env.sources import LibrarySource, library_structures
+
+    (template, _), *_ = library_structures(small_library)  # the carry-box plans without a table
+
+    def make():
+        source = LibrarySource(small_library, template)
+        randomization = PaperRandomization(4, RandomizationConfig(push_interval_s=UniformRange(0.3, 0.6)))
+        return TrackingEnv(CpuBackend([template] * 4, threads=2), source, EnvConfig(seed=11), randomization=randomization)
+
+    env = _same_seed_twice(make, 4)
+    assert env.randomization.pushes > 0  # the pushes were part of it
+    assert len({env.backend.world_scene(w).scene.name for w in range(4)}) > 1  # and the library's scenes
+
+
+def test_same_seed_same_run_with_clips_and_the_assist(clip_dir):
+    from train.env.domain import PaperRandomization
+    from train.env.sources import ClipSource
+
+    clips = sorted(clip_dir.glob("*walk*.npz"))[:3]
+
+    def make():
+        source = ClipSource(clips, feedforward=False)
+        return TrackingEnv(
+            CpuBackend([source.prepared] * 3, threads=2),
+            source,
+            EnvConfig(seed=4, assist=True, initial_assist_scale=0.7),
+            randomization=PaperRandomization(3),
+        )
+
+    env = _same_seed_twice(make, 3)
+    assert env.assist_scale.tolist() == [0.7] * 3
 
 
 def test_residual_targets_at_zero_action_are_the_assisted_controllers(spec, mscene):
@@ -239,3 +282,62 @@ def test_assigning_episode_lengths_sets_the_counter(spec, mscene):
     _, _, dones, extras = env.step(torch.zeros(2, 29))
     assert dones.tolist() == [False, True] and extras["time_outs"].tolist() == [False, True]  # 50 steps = 1 s
     assert int(env.episode_length_buf[1]) == 0
+
+
+def test_set_assist_scale_takes_a_float_or_one_per_world_and_is_logged(spec, mscene):
+    env = _env(spec, mscene, n=3, action_mode="residual", assist=True)
+    env.reset()
+    env.set_assist_scale(0.25)
+    _, _, _, extras = env.step(torch.zeros(3, 29))
+    assert env.assist_scale.tolist() == [0.25] * 3 and extras["log"]["assist_scale"] == 0.25
+    env.set_assist_scale(np.array([0.0, 0.5, 1.0]))
+    _, _, _, extras = env.step(torch.zeros(3, 29))
+    assert extras["log"]["assist_scale"] == pytest.approx(0.5)
+    env.set_assist_scale(torch.tensor([1.0, 1.0, 0.0]))
+    assert env.assist_scale.tolist() == [1.0, 1.0, 0.0]
+    with pytest.raises(ValueError, match=r"shape \(3,\)"):
+        env.set_assist_scale(np.ones(2))
+    with pytest.raises(ValueError, match="finite values >= 0"):
+        env.set_assist_scale(-1.0)
+
+
+def test_a_long_reference_is_read_through_a_window_from_the_start_frame(spec, mscene):
+    from oc_drake.contact_flow import FLOW_SIZE, FlowTargets, sample_flow_vector
+    from train.env.sources import WalkToSource
+    from train.motion import state_at
+
+    walk = WalkToSource(1, seed=3, random_start=False)
+    reference = walk.walks[0][0]
+    start = 400
+    assert reference.num_frames > start + 200
+
+    class FromFrame:
+        def episode(self, world, rng):
+            ep = walk.episode(world, rng)
+            return Episode(**{**ep.__dict__, "start_frame": start, "robot": state_at(reference, start)})
+
+    env = TrackingEnv(CpuBackend([walk.prepared] * 2, threads=0), FromFrame(), EnvConfig(max_episode_s=0.2))
+    assert env._refs.capacity == 0
+    env.reset()
+    assert env._refs.capacity == env.max_episode_length + 52 < reference.num_frames  # not the whole reference
+    whole = FlowTargets.from_reference(reference)
+    for k in range(env.max_episode_length):
+        assert env.reference_frame.tolist() == [start + k] * 2
+        m = env._measure()
+        p_WT, R_WT = m["bodies"].torso
+        np.testing.assert_allclose(
+            env.observation_arrays()["policy"][:, :FLOW_SIZE],
+            sample_flow_vector(whole, np.full(2, start + k), p_WT, R_WT),
+            atol=1e-12,
+        )
+        _, _, dones, extras = env.step(torch.zeros(2, 29))
+    assert dones.all() and extras["time_outs"].all()  # cut at max_episode_s, inside the reference
+
+
+def test_residual_actions_refuse_a_track_without_feedforward(spec, mscene):
+    from train.env.sources import WalkToSource
+
+    walk = WalkToSource(1)
+    env = TrackingEnv(CpuBackend([walk.prepared], threads=0), walk, EnvConfig(action_mode="residual"))
+    with pytest.raises(ValueError, match="feedforward=True"):
+        env.reset()
