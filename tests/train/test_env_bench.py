@@ -37,6 +37,30 @@ def test_python_dash_m_train_bench_runs():
     assert json.loads(result.stdout.strip().splitlines()[-1])["assist"] is True
 
 
+def test_python_dash_m_train_bench_delegates_with_the_paper_reward_and_randomization():
+    result = subprocess.run(
+        [sys.executable, "-m", "train", "bench", "--json", "--worlds", "3", "--steps", "2", "--rounds", "1", "--randomization"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr
+    out = json.loads(result.stdout.strip().splitlines()[-1])
+    assert out["reward"] == "paper" and out["randomization"] is True and out["worlds"] == 3
+    assert out["profile_ms"]["reward"] > 0 and "randomization" in out["profile_ms"]
+    usage = subprocess.run([sys.executable, "-m", "train", "bench", "--help"], capture_output=True, text=True, timeout=120)
+    assert usage.returncode == 0 and usage.stdout.startswith("usage: python -m train bench")
+
+
+def test_host_only_times_the_env_without_physics(capsys):
+    assert bench.main(["--host-only", "--json", "--worlds", "4", "--steps", "2", "--rounds", "1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    profile = out["profile_ms"]
+    assert out["worlds"] == 4 and out["host_ms_per_step"] > 0
+    assert profile["physics"] < 0.05 * sum(profile.values())  # the backend did not step
+    assert profile["reward"] > 0 and profile["observation"] > 0
+
+
 def test_the_exported_gpu_model_is_the_built_one(tmp_path):
     built = gpu_bench.build_scene()
     loaded = gpu_bench.load_exported()
