@@ -109,7 +109,7 @@ def test_the_env_installs_each_episodes_scene_in_its_world(small_library):
         np.testing.assert_allclose(backend.model_field("geom_size")[w, geom], scene.scene.object("box").half_extents)
         # the world starts where its episode's reference is at the start frame
         (entry,) = [e for e in entries if e.scene.name == scene.scene.name]
-        start = state_at(entry.reference, int(env.reference_frame[w]))
+        start = state_at(entry.reference, int(env.reference_index[w]))
         np.testing.assert_allclose(env.backend.qpos()[w, :3], start.base_position, atol=1e-12)
     assert len(set(names)) > 1  # the worlds hold different plans' scenes
     for _ in range(3):

@@ -322,7 +322,7 @@ def test_a_long_reference_is_read_through_a_window_from_the_start_frame(spec, ms
     assert env._refs.capacity == env.max_episode_length + 52 < reference.num_frames  # not the whole reference
     whole = FlowTargets.from_reference(reference)
     for k in range(env.max_episode_length):
-        assert env.reference_frame.tolist() == [start + k] * 2
+        assert env.reference_index.tolist() == [start + k] * 2
         m = env._measure()
         p_WT, R_WT = m["bodies"].torso
         np.testing.assert_allclose(

@@ -298,7 +298,9 @@ class TrackingEnv:
         episode_length_buf: (N,) int64 tensor, policy steps since each world's reset (a view of
             the env's counter; assigning a tensor to it sets the counter, as rsl-rl's runner does
             to spread the episodes' ends).
-        assist_scale: (N,) float64 numpy array, each world's assist factor (the curriculum's knob).
+        assist_scale: (N,) float64 numpy array, each world's assist factor (the curriculum's knob;
+            `set_assist_scale` sets it).
+        reference_index: (N,) each world's frame in its episode's reference now.
         device: the torch device of every tensor.
         spec: the observation layout.
         profile: seconds spent per phase of `step`, summed over steps (see `reset_profile`).
@@ -386,7 +388,7 @@ class TrackingEnv:
         self.assist_scale[:] = a
 
     @property
-    def reference_frame(self) -> NDArray[np.int64]:
+    def reference_index(self) -> NDArray[np.int64]:
         """(N,) each world's reference frame now (its episode's start frame plus the ticks since)."""
         return self._start_frame + self._tick
 
