@@ -72,3 +72,44 @@ def test_warp_matches_the_cpu_backend_at_small_n():
         action = torch.randn(2, 29, generator=gen) * 0.3
         observations = [env.step(action)[0] for env in envs]
     torch.testing.assert_close(observations[0]["policy"], observations[1]["policy"], atol=1e-2, rtol=0)
+
+
+@pytest.mark.slow  # compiles mujoco_warp's kernels on a machine without them cached
+def test_warp_takes_scenes_first_controls_and_the_randomization_like_the_cpu_backend():
+    pytest.importorskip("mujoco_warp", reason="mujoco-warp is not installed (the optional 'gpu' extra)")
+    from oc_drake.models.scene import scene_from_dict
+    from oc_drake.planning.scenarios import random_scenario
+    from train.env.backend import CpuBackend
+    from train.env.domain import WRITTEN_FIELDS, PaperRandomization
+    from train.env.env import EnvConfig, TrackingEnv
+    from train.env.episodes import StandSource
+    from train.env.warp_backend import WarpBackend
+
+    spec = random_scenario("carry-box", 0)[0]
+    a = build_mujoco_model(spec)
+    other = {"name": "box", "kind": "box", "size": [0.2, 0.3, 0.25], "mass": 3.0, "pose": {"position": [0.9, 0.1, 0.125]}}
+    b = build_mujoco_model(scene_from_dict({"objects": [other]}))
+    warp_backend = WarpBackend([a, a], device="cpu")
+    warp_backend.set_world_scenes(np.array([1]), [b])
+    cpu = CpuBackend([a, b], threads=0)
+    rng = np.random.default_rng(0)
+    first, ctrl = (np.stack([absolute_targets(rng.normal(0, 0.2, 29)) for _ in range(2)]) for _ in range(2))
+    q, v = cpu.qpos().copy(), cpu.qvel().copy()
+    for backend in (warp_backend, cpu):
+        backend.reset(np.arange(2), q, v)
+        for _ in range(3):
+            backend.step(ctrl, 4, first_ctrl=first)
+    np.testing.assert_allclose(warp_backend.qpos(), cpu.qpos(), atol=5e-4)  # measured 1.2e-4 (float32, warm starts)
+    envs = [
+        TrackingEnv(backend, StandSource(spec), EnvConfig(), randomization=PaperRandomization(3))
+        for backend in (WarpBackend([a] * 3, device="cpu"), CpuBackend([a] * 3, threads=0))
+    ]
+    for env in envs:
+        env.reset()
+    for name in WRITTEN_FIELDS:
+        np.testing.assert_allclose(
+            envs[0].backend.model_field(name).astype(float), envs[1].backend.model_field(name).astype(float), rtol=1e-5, atol=1e-5
+        )
+    for _ in range(5):
+        observations = [env.step(torch.zeros(3, 29))[0] for env in envs]
+    torch.testing.assert_close(observations[0]["policy"], observations[1]["policy"], atol=2e-3, rtol=0)  # measured 4e-4

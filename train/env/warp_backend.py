@@ -51,15 +51,39 @@ try:
 except ImportError as error:  # pragma: no cover - depends on the optional extra
     raise ImportError("train.env.warp_backend needs mujoco-warp and warp-lang: pip install 'oc-drake[gpu]'") from error
 
-DEFAULT_BATCHED_FIELDS: tuple[str, ...] = (
+RANDOMIZED_FIELDS: tuple[str, ...] = (
     "geom_friction",
+    "geom_solref",
     "body_mass",
     "body_ipos",
     "body_inertia",
     "actuator_gainprm",
     "actuator_biasprm",
+    "body_subtreemass",
+    "body_invweight0",
+    "dof_invweight0",
+    "actuator_acc0",
 )
-"""Fields batched per world by default: what the paper's domain randomization changes."""
+"""What the paper's domain randomization writes (`train.env.domain.WRITTEN_FIELDS`; ``geom_priority``,
+one value for every world, goes to the shared field)."""
+SCENE_FIELDS: tuple[str, ...] = (
+    "geom_size",
+    "geom_rbound",
+    "geom_aabb",
+    "geom_pos",
+    "geom_quat",
+    "body_pos",
+    "body_quat",
+    "body_iquat",
+)
+"""What else scenes of one structure differ in (object sizes, prop poses): `PhysicsBackend.set_world_scenes` writes them."""
+DEFAULT_BATCHED_FIELDS: tuple[str, ...] = RANDOMIZED_FIELDS + SCENE_FIELDS
+"""Fields batched per world by default: the randomization's and the scene swaps'."""
+
+_NOT_STEPPED: frozenset[str] = frozenset({"qpos0", "qpos_spring"})
+"""Fields a scene swap may leave shared: the reference pose (the free joints carry no spring)."""
+_VISUAL_PREFIXES: tuple[str, ...] = ("geom_rgba", "geom_matid", "mat_", "light_", "cam_")
+"""Fields only rendering reads."""
 
 
 def _batchable_fields() -> dict[str, Any]:
@@ -292,17 +316,21 @@ class WarpBackend(PhysicsBackend):
             raise ValueError(f"scenes: expected {len(w)} (one per world), got {len(scenes)}")
         prepared = check_structure(self.template, scenes)
         mjm = self.template.model
+        writes = []
         for name in _batchable_fields():
             value = getattr(mjm, name, None)
-            if not isinstance(value, np.ndarray):
+            if not isinstance(value, np.ndarray) or name in _NOT_STEPPED or name.startswith(_VISUAL_PREFIXES):
                 continue
             new = np.stack([getattr(s.model, name) for s in prepared])
             if name in self._batched:
-                self.set_model_field(name, new, w)
+                writes.append((name, new))
             elif any(not np.array_equal(row, value) for row in new):
                 raise KeyError(
-                    f"set_world_scenes: {name!r} differs from the first world's and is not held per world; name it in WarpBackend(batched_fields=...)"
+                    f"set_world_scenes: {name!r} differs from the first world's and is not held per world; "
+                    "name it in WarpBackend(batched_fields=...)"
                 )
+        for name, new in writes:
+            self.set_model_field(name, new, w)
         for i, scene in zip(w.tolist(), prepared, strict=True):
             self._scenes[i] = scene
 
