@@ -20,6 +20,7 @@ backend must hold them per world (`train.env.warp_backend.WarpBackend` 's ``batc
 from __future__ import annotations
 
 import copy
+import weakref
 from collections.abc import Sequence
 from typing import Any
 
@@ -89,14 +90,22 @@ class PaperRandomization:
         self._encoder = np.zeros((num_worlds, g1.NUM_JOINTS))
         self._offset = np.zeros((num_worlds, g1.NUM_JOINTS))
         self._schedule: PushSchedule | None = None
-        self._targets: dict[int, tuple[MujocoScene, RandomizationTargets]] = {}
+        self._targets: dict[int, tuple[weakref.ref[MujocoScene], RandomizationTargets]] = {}
         self._scratch: dict[int, tuple[mujoco.MjModel, mujoco.MjData]] = {}
 
     def targets(self, scene: MujocoScene) -> RandomizationTargets:
-        """Where a draw writes in ``scene`` 's model, and its defaults (read once per scene, from the scene as built)."""
+        """Where a draw writes in ``scene`` 's model, and its defaults (read once per scene, from the scene as built).
+
+        Kept while the scene lives (a weak reference: a source's scene cache decides how many live).
+        """
         hit = self._targets.get(id(scene))
-        if hit is None or hit[0] is not scene:
-            hit = (scene, RandomizationTargets.from_model(scene.model, [o.name for o in scene.scene.movable_objects]))
+        if hit is None or hit[0]() is not scene:
+            for key in [k for k, (ref, _) in self._targets.items() if ref() is None]:
+                del self._targets[key]
+            hit = (
+                weakref.ref(scene),
+                RandomizationTargets.from_model(scene.model, [o.name for o in scene.scene.movable_objects]),
+            )
             self._targets[id(scene)] = hit
         return hit[1]
 

@@ -17,10 +17,10 @@ observed joint positions, the default joint offset on the absolute actions' nomi
 on the observation's reference pose).
 
 The timing copies the Drake diagram: the action computed from the state at tick ``k`` drives
-the physics steps from ``k + 1 physics step`` to ``k + 1``; the first physics step after the
-tick still holds the previous tick's targets, as Drake's discrete plant applies a new action
-one plant step after the tick (`EnvConfig.action_latency_steps`; the parity tests pin it).
-The observation at ``k + 1`` is built from the state then and the reference frame ``k + 1``.
+the physics from one physics step after tick ``k`` to tick ``k + 1``; the first physics step
+after the tick still holds the previous tick's targets, as Drake's discrete plant applies a new
+action one plant step after the tick (`EnvConfig.action_latency_steps`; the parity tests pin
+it). The observation at ``k + 1`` is built from the state then and the reference frame ``k + 1``.
 """
 
 from __future__ import annotations
@@ -214,7 +214,7 @@ class _References:
         """The reference's `FlowTargets` frames and tracked-body quaternions, packed once per reference object."""
         hit = self._packed.get(id(reference))
         if hit is None or hit[0] is not reference:
-            if len(self._packed) > 4096:
+            if len(self._packed) > 512:  # about 1.3 MB a 2,300-frame plan
                 self._packed.clear()
             hit = (reference, FlowTargets.from_reference(reference).frames, rotation_to_quat(reference.body_rotations))
             self._packed[id(reference)] = hit
