@@ -160,12 +160,18 @@ class EnvConfig:
         action_mode: ``"absolute"`` (joint targets = nominal + scale * action) or ``"residual"`` (offsets from the
             reference's joint positions).
         episode_length: episode length in policy steps (time-out).
+        task: the tracking env's task (`train.env.factory.TASKS`: ``stand``, ``walk-to``).
+        assist: whether the pelvis assist acts in the tracking env (the curriculum lowers its scale).
+        randomization: whether the paper's domain randomization and pushes are on.
     """
 
     kind: Literal["tracking", "fake"] = "tracking"
     num_envs: int = 4096
     action_mode: Literal["absolute", "residual"] = "absolute"
     episode_length: int = 500
+    task: Literal["stand", "walk-to"] = "stand"
+    assist: bool = False
+    randomization: bool = True
 
 
 @dataclass(frozen=True)

@@ -118,14 +118,17 @@ def make_env(cfg: TrainConfig, device: torch.device, seed: int) -> Any:
         from train.fake_env import FakeTrackingEnv
 
         return FakeTrackingEnv(cfg.env.num_envs, episode_length=cfg.env.episode_length, device=device, seed=seed)
-    from train.env import TrackingEnv  # type: ignore[import-not-found]
+    from train.env.factory import make_tracking_env
 
-    return TrackingEnv(
+    return make_tracking_env(
+        task=cfg.env.task,
         num_envs=cfg.env.num_envs,
-        device=device,
         seed=seed,
         action_mode=cfg.env.action_mode,
         episode_length=cfg.env.episode_length,
+        assist=cfg.env.assist,
+        randomization=cfg.env.randomization,
+        device=device,
     )
 
 
