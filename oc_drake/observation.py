@@ -14,6 +14,10 @@ The critic adds privileged extras (12): torso position error and 6D rotation err
 flow's offset-0 torso target relative to the current torso), base linear velocity in the
 pelvis frame. "Robot frame" is the torso-yaw frame of `oc_drake.contact_flow` throughout.
 
+A policy with ``residual`` actions (`oc_drake.actions`) reads one more block after the history,
+`RESIDUAL_BLOCK` (319): the reference's joint positions at the 11 flow offsets, minus the
+nominal pose (`residual_extras`), since its actions are offsets from the reference's joints.
+
 Everything works over leading batch axes; the inputs are simulator-independent
 (`RobotState`, `BodyPoses`, `ObjectPose`), so the Drake diagram and the MuJoCo env build the
 same vector from the same state.
@@ -56,8 +60,13 @@ CRITIC_BLOCKS: tuple[tuple[str, int], ...] = (
 )
 """The critic's privileged extras, after the policy observation."""
 
+RESIDUAL_BLOCK: tuple[str, int] = ("reference_joint_positions", NUM_OFFSETS * g1.NUM_JOINTS)
+"""The residual policy's extra block after the history: 11 offsets x 29 joints (319 values)."""
+RESIDUAL_EXTRAS_SIZE = RESIDUAL_BLOCK[1]
+
 _CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
 _NOMINAL = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
+_OFFSET_TICKS = np.array(OFFSETS, dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -223,3 +232,34 @@ def critic_extras(state: RobotState, bodies: BodyPoses, flow: FloatArray) -> Flo
     R_WB = quat_to_rotation(state.base_quaternion)
     v_B = np.einsum("...ji,...j->...i", R_WB, state.base_linear_velocity)
     return np.concatenate([target_p, R_err[..., :, 0], R_err[..., :, 1], v_B], axis=-1)
+
+
+def residual_extras(joint_positions: ArrayLike, tick: ArrayLike, length: ArrayLike | None = None) -> FloatArray:
+    """(..., 319): the reference's joint positions at the flow offsets, minus the nominal pose, offset-major.
+
+    For each offset ``k`` of `OFFSETS` the frame ``tick + k`` clamped to [0, ``length`` - 1]: the
+    last frame is held past the end, as `oc_drake.contact_flow.sample_flow_vector` holds it. The
+    values are relative to the nominal pose, as the history's ``joint_positions`` block.
+
+    Args:
+        joint_positions: (T, 29) one reference's joint positions per frame, rad; or (N, T, 29), one
+            reference per env (padded past each one's ``length``).
+        tick: the frame of "now": an int, or (N,) with (N, T, 29) joints.
+        length: () or (N,) the number of valid frames of each reference (default T).
+    """
+    q = np.asarray(joint_positions, dtype=np.float64)
+    if q.ndim not in (2, 3) or q.shape[-1] != g1.NUM_JOINTS:
+        raise ValueError(f"joint_positions: expected shape (T, {g1.NUM_JOINTS}) or (N, T, {g1.NUM_JOINTS}), got {q.shape}")
+    T = q.shape[-2]
+    ticks = np.asarray(tick, dtype=np.int64)
+    n = np.asarray(T if length is None else length, dtype=np.int64)
+    if q.ndim == 2:
+        if ticks.ndim != 0 or n.ndim != 0:
+            raise ValueError(f"tick, length: one reference takes one tick and one length, got shapes {ticks.shape}, {n.shape}")
+        idx = np.minimum(np.maximum(ticks + _OFFSET_TICKS, 0), n - 1)
+        return (q[idx] - _NOMINAL).reshape(RESIDUAL_EXTRAS_SIZE)
+    N = q.shape[0]
+    ticks = np.broadcast_to(ticks, (N,))
+    n = np.broadcast_to(n, (N,))
+    idx = np.minimum(np.maximum(ticks[:, None] + _OFFSET_TICKS, 0), n[:, None] - 1)  # (N, 11)
+    return (q[np.arange(N)[:, None], idx] - _NOMINAL).reshape(N, RESIDUAL_EXTRAS_SIZE)

@@ -161,3 +161,67 @@ def test_batch_equals_single():
     frames = frame_observation(batched, bodies, obj, actions)
     for i, s in enumerate(states):
         np.testing.assert_allclose(frames[i], frame_observation(s, body_poses_from_state(s), _object(), actions[i]), atol=1e-14)
+
+
+# ---- the residual policy's extra block ---------------------------------------------------------------
+
+_NOMINAL = g1.NOMINAL_POSES["knees_bent"]
+
+
+def _ramp(T: int, step: float = 0.001, start: float = 0.0) -> np.ndarray:
+    """(T, 29) joints whose frame t sits ``start + t * step`` rad from nominal on every joint (the frame readable by eye)."""
+    return _NOMINAL + (start + step * np.arange(T))[:, None] * np.ones(29)
+
+
+def test_residual_extras_are_the_reference_joints_at_the_flow_offsets_held_at_the_end():
+    from oc_drake.observation import RESIDUAL_BLOCK, RESIDUAL_EXTRAS_SIZE, residual_extras
+
+    assert RESIDUAL_BLOCK == ("reference_joint_positions", 319) and RESIDUAL_EXTRAS_SIZE == 11 * 29
+    offsets = [0, 1, 2, 3, 4, 8, 12, 16, 24, 32, 50]  # the paper's look-ahead, in ticks
+    q = _ramp(100)
+    for tick, frames in (
+        (0, offsets),
+        (60, [60, 61, 62, 63, 64, 68, 72, 76, 84, 92, 99]),  # 110 is past the end: the last frame, 99
+        (99, [99] * 11),
+        (250, [99] * 11),
+        (-3, [0, 0, 0, 0, 1, 5, 9, 13, 21, 29, 47]),
+    ):
+        got = residual_extras(q, tick).reshape(11, 29)
+        np.testing.assert_allclose(got, 0.001 * np.array(frames, dtype=float)[:, None] * np.ones(29), rtol=0, atol=1e-15)
+    # The hold at the end is the flow's: the offset frames the flow reads are the ones read here.
+    keyframes = [Keyframe(np.array([0.0, 0.0, 0.76]), yaw_quaternion(0.0), q[0])]
+    keyframes.append(Keyframe(np.array([0.3, 0.0, 0.76]), yaw_quaternion(0.0), q[-1]))
+    ref = build_reference(keyframes[0], [Phase("p", keyframes[1], (False, False, True, True))], object_names=())
+    tick = ref.num_frames - 20
+    p_WT, R_WT = ref.body_positions[tick, 0], ref.body_rotations[tick, 0]
+    flow = sample_contact_flow(ref, tick, (p_WT, R_WT))
+    extras = residual_extras(ref.joint_positions, tick).reshape(11, 29)
+    for k, offset in enumerate(offsets):
+        frame = min(tick + offset, ref.num_frames - 1)
+        np.testing.assert_allclose(extras[k], ref.joint_positions[frame] - _NOMINAL, rtol=0, atol=1e-15)
+        # the flow's frame at offset k is its frame at offset 0 sampled at that frame
+        now = sample_contact_flow(ref, frame, (p_WT, R_WT))
+        np.testing.assert_array_equal(flow.torso_position[k], now.torso_position[0])
+
+
+def test_residual_extras_batch_each_env_with_its_own_length_and_tick():
+    from oc_drake.observation import residual_extras
+
+    lengths = [40, 100, 7]
+    refs = [_ramp(n, start=i) for i, n in enumerate(lengths)]
+    padded = np.stack([np.concatenate([r, np.repeat(r[-1:], 100 - len(r), axis=0)]) for r in refs])
+    ticks = np.array([35, 10, 0])
+    batched = residual_extras(padded, ticks, np.array(lengths))
+    assert batched.shape == (3, 319)
+    for i in range(3):
+        np.testing.assert_array_equal(batched[i], residual_extras(refs[i], int(ticks[i])))
+    np.testing.assert_array_equal(residual_extras(padded, 5)[1], residual_extras(refs[1], 5))  # one tick for every env
+
+
+def test_residual_extras_refuse_malformed_input():
+    from oc_drake.observation import residual_extras
+
+    with pytest.raises(ValueError, match=r"joint_positions: expected shape \(T, 29\)"):
+        residual_extras(np.zeros((10, 28)), 0)
+    with pytest.raises(ValueError, match="one reference takes one tick"):
+        residual_extras(np.zeros((10, 29)), np.array([0, 1]))

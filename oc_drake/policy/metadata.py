@@ -4,8 +4,9 @@ A policy file (`oc_drake.policy.onnx_policy`) carries one JSON object under the 
 ``metadata_props`` key `METADATA_KEY`: the format version, the joint order, the action mapping
 (mode, default pose, scale), the PD gains it was trained with, the control period, the observation
 layout (block names and sizes) and the names and sizes of the graph's input and output.
-`executor_metadata` is what the Drake policy executor runs; `check_matches` compares a file's
-metadata with it field by field. Pure: json and numpy only.
+`executor_metadata` is what the Drake policy executor runs, in either action mode (a ``residual``
+policy's observation has one more block, `RESIDUAL_OBSERVATION_BLOCK`); `check_matches` compares a
+file's metadata with it field by field. Pure: json and numpy only.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 from oc_drake.actions import ACTION_MODES
 from oc_drake.errors import InvalidPolicyError
 from oc_drake.models import g1
-from oc_drake.observation import ObservationSpec
+from oc_drake.observation import RESIDUAL_BLOCK, ObservationSpec
 from oc_drake.timing import CONTROL_PERIOD_S
 
 FloatArray = NDArray[np.float64]
@@ -32,6 +33,9 @@ FORMAT_VERSION = 1
 """The policy file format this code reads and writes."""
 MAX_METADATA_CHARS = 1_000_000
 """Longest metadata JSON accepted (the executor's is about 10,000 characters)."""
+
+RESIDUAL_OBSERVATION_BLOCK: tuple[str, int] = (f"residual.{RESIDUAL_BLOCK[0]}", RESIDUAL_BLOCK[1])
+"""The block a ``residual`` policy reads after the 1229 of the policy observation (`oc_drake.observation.residual_extras`)."""
 
 _PER_JOINT = ("default_pose", "action_scale", "kp", "kd")
 _RTOL, _ATOL = 1e-9, 1e-12
@@ -216,25 +220,35 @@ class PolicyMetadata:
         return cls(**{name: raw[name] for name in known})
 
 
-def executor_metadata() -> PolicyMetadata:
-    """The metadata the Drake policy executor runs: the G1's canonical joints, `ObservationSpec`'s policy blocks (1229).
+def executor_metadata(action_mode: str = "absolute") -> PolicyMetadata:
+    """The metadata the Drake policy executor runs in ``action_mode``: the G1's canonical joints, its gains, 50 Hz.
 
-    Absolute actions around ``g1.NOMINAL_POSES[g1.DEFAULT_POSE]`` scaled by `g1.ACTION_SCALE`,
-    the G1's PD gains (`g1.KP`, `g1.KD`), one tick every `CONTROL_PERIOD_S`.
+    The observation is `ObservationSpec`'s policy blocks (1229); ``residual`` adds
+    `RESIDUAL_OBSERVATION_BLOCK` (319, 1548 in all). Actions are scaled by `g1.ACTION_SCALE`:
+    ``absolute`` around ``g1.NOMINAL_POSES[g1.DEFAULT_POSE]``, ``residual`` around the reference's
+    joints with the static feedforward (`oc_drake.actions`). The PD gains are `g1.KP`, `g1.KD`; one
+    tick every `CONTROL_PERIOD_S`.
+
+    Raises:
+        InvalidPolicyError: ``action_mode`` is not one of `oc_drake.actions.ACTION_MODES`.
     """
+    if action_mode not in ACTION_MODES:
+        raise _bad("action_mode", f"expected one of {', '.join(map(repr, ACTION_MODES))}, found {_show(action_mode)}")
     spec = ObservationSpec()
     blocks = tuple((b.name, b.size) for b in spec.blocks if b.start < spec.policy_size)
+    if action_mode == "residual":
+        blocks += (RESIDUAL_OBSERVATION_BLOCK,)
     return PolicyMetadata(
         joint_names=spec.joint_names,
         default_pose=g1.NOMINAL_POSES[g1.DEFAULT_POSE],
         action_scale=g1.ACTION_SCALE,
-        action_mode="absolute",
+        action_mode=action_mode,
         observation_blocks=blocks,
         control_period_s=CONTROL_PERIOD_S,
         kp=g1.KP,
         kd=g1.KD,
         input_name="observation",
-        input_size=spec.policy_size,
+        input_size=sum(size for _, size in blocks),
         output_name="action",
         output_size=g1.NUM_JOINTS,
     )
@@ -251,13 +265,14 @@ def check_matches(found: PolicyMetadata, expected: PolicyMetadata) -> None:
     """Refuse ``found`` unless it describes the policy ``expected`` runs.
 
     Names, sizes, the mode and the block layout must be equal; the control period and the per-joint
-    arrays equal to a relative 1e-9.
+    arrays equal to a relative 1e-9. The mode is compared first, after the format version: it decides
+    the observation layout, so a file in the other mode is refused for its mode, not its sizes.
 
     Raises:
         InvalidPolicyError: naming the first field that differs (and the index within it), with the
             expected and the found value.
     """
-    for name in ("format_version", "input_name", "input_size", "output_name", "output_size", "action_mode"):
+    for name in ("format_version", "action_mode", "input_name", "input_size", "output_name", "output_size"):
         if getattr(found, name) != getattr(expected, name):
             raise _bad(name, f"expected {_show(getattr(expected, name))}, found {_show(getattr(found, name))}")
     if not math.isclose(found.control_period_s, expected.control_period_s, rel_tol=1e-9):

@@ -70,6 +70,29 @@ def test_the_executor_metadata_is_the_g1_and_the_observation_layout():
     check_matches(PolicyMetadata.from_json(m.to_json()), m)  # its own file is accepted
 
 
+def test_the_residual_executor_metadata_adds_the_reference_joints_after_the_policy_observation():
+    absolute, residual = executor_metadata(), executor_metadata("residual")
+    assert residual.action_mode == "residual" and residual.input_size == 1229 + 319 == 1548
+    assert residual.observation_blocks[:-1] == absolute.observation_blocks
+    assert residual.observation_blocks[-1] == ("residual.reference_joint_positions", 11 * 29)
+    for name in ("joint_names", "control_period_s", "input_name", "output_name", "output_size"):
+        assert getattr(residual, name) == getattr(absolute, name)
+    for name in ("default_pose", "action_scale", "kp", "kd"):
+        np.testing.assert_array_equal(getattr(residual, name), getattr(absolute, name))
+    check_matches(PolicyMetadata.from_json(residual.to_json()), residual)
+    # Each layout refuses the other mode for its mode, before any size differs.
+    for found, expected, names in (
+        (residual, absolute, ("'absolute'", "'residual'")),
+        (absolute, residual, ("'residual'", "'absolute'")),
+    ):
+        with pytest.raises(InvalidPolicyError, match=rf"^metadata\.action_mode: expected {names[0]}, found {names[1]}$"):
+            check_matches(found, expected)
+    with pytest.raises(
+        InvalidPolicyError, match=r"^metadata\.action_mode: expected one of 'absolute', 'residual', found 'delta'$"
+    ):
+        executor_metadata("delta")
+
+
 def _swap(names: tuple, i: int, j: int) -> tuple:
     out = list(names)
     out[i], out[j] = out[j], out[i]
