@@ -43,9 +43,9 @@ from numpy.typing import NDArray
 from oc_drake.errors import InvalidSceneError, OcDrakeError, PlanningError, UsageError
 from oc_drake.models import g1
 from oc_drake.models.scene import SceneSpec, load_scene, scene_from_dict
-from oc_drake.planning.goals import SKILLS, CfGenConfig, object_states_from_scene, robot_state_from_scene
-from oc_drake.planning.locomotion import Stance, feet_positions, walk_phases
-from oc_drake.reference import Keyframe, Reference, build_reference, hold_reference, reference_from_arrays
+from oc_drake.planning.goals import SKILLS, object_states_from_scene, robot_state_from_scene
+from oc_drake.planning.walk import walk_reference
+from oc_drake.reference import Keyframe, Reference, hold_reference, reference_from_arrays
 from oc_drake.state import RobotState
 from oc_drake.tasks.chains import CHAIN_TASKS
 from oc_drake.tasks.task import Task
@@ -168,34 +168,6 @@ def stand_reference(robot: RobotState, duration_s: float = STAND_DURATION_S) -> 
     """A hold of the robot's pose (both feet down, hands off) for ``duration_s``."""
     start = Keyframe(robot.base_position.copy(), robot.base_quaternion.copy(), robot.joint_positions.copy())
     return hold_reference(start, round(duration_s / CONTROL_PERIOD_S) + 1)
-
-
-def walk_reference(
-    robot: RobotState, goal_xy: Sequence[float] | FloatArray, goal_yaw: float, *, config: CfGenConfig | None = None
-) -> Reference:
-    """CF-Gen's locomotion from a standing robot to the stance at ``goal_xy`` facing ``goal_yaw``.
-
-    The footsteps and their swing and land keyframes are `oc_drake.planning.locomotion.walk_phases`
-    from the robot's feet (as CF-Gen's approach walks are), with CF-Gen's step limits, timed by
-    `oc_drake.reference.build_reference` under its motion limits (phase ``walk``, hands off).
-    A robot already at the goal gets a one-frame hold.
-
-    Args:
-        robot: the start (its joints and pelvis; velocities are ignored: the walk starts at rest).
-        goal_xy: (2,) where the pelvis (the midpoint of the feet) should end, m.
-        goal_yaw: the heading to end with, rad.
-        config: CF-Gen's limits (`CfGenConfig()` by default).
-
-    Raises:
-        PlanningError: a leg cannot reach a footstep.
-    """
-    config = config or CfGenConfig()
-    start = Keyframe(robot.base_position.copy(), robot.base_quaternion.copy(), robot.joint_positions.copy())
-    goal = Stance(np.asarray(goal_xy, dtype=np.float64), float(goal_yaw))
-    phases = walk_phases(start, feet_positions(start), goal, limits=config.step_limits, name="walk")
-    if not phases:
-        return hold_reference(start, 1)
-    return build_reference(start, phases, limits=config.limits)
 
 
 def plan_scenario(scenario: Scenario) -> Reference:
