@@ -3,13 +3,19 @@
 Three builders, one per executor in the CF-Track slot: `build_kinematic_loop` (the plan played
 back, no physics), `build_assisted_loop` (the physical plant, joint PD on the plan plus a
 bounded pelvis wrench) and `build_policy_loop` (the plant driven by the CF-Track policy from a
-policy file, ONNX). Every system runs at 50 Hz from state outputs, so no loop is algebraic.
+policy file, ONNX; with ``assist_scale`` > 0 also the assisted executor's pelvis wrench, scaled:
+`PelvisAssist`). Every system runs at 50 Hz (the physics-rate servos at 200 Hz) from state
+outputs, so no loop is algebraic.
+
+A task is a `Task` (objects, stages, CF-Gen's `TaskPlanner`) or a `LocomotionTask` (the robot
+alone: `oc_drake.planning.walk.LocomotionPlanner`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
@@ -22,6 +28,7 @@ from oc_drake.models.scene import SceneSpec
 from oc_drake.monitor import MonitorConfig
 from oc_drake.planning.goals import CfGenConfig, object_states_from_scene, robot_state_from_scene
 from oc_drake.planning.task_planner import TaskPlanner
+from oc_drake.planning.walk import LocomotionPlanner
 from oc_drake.policy.onnx_policy import OnnxPolicy
 from oc_drake.reference import MotionLimits
 from oc_drake.replanning import PHASE_CHECK_DEVIATION
@@ -32,9 +39,14 @@ from oc_drake.systems.failure_monitor import FailureMonitorSystem
 from oc_drake.systems.kinematic_executor import KinematicExecutor
 from oc_drake.systems.mcap_logger import McapLogger
 from oc_drake.systems.object_states import ObjectStatesSystem
+from oc_drake.systems.pelvis_assist import PelvisAssist
 from oc_drake.systems.policy_executor import PolicyExecutor
 from oc_drake.systems.robot_state import RobotStateSystem
+from oc_drake.tasks.locomotion import LocomotionTask
 from oc_drake.tasks.task import Task
+
+AnyTask = Task | LocomotionTask
+"""What the loops run: a task with objects, or one for the robot alone."""
 
 
 @dataclass
@@ -42,7 +54,7 @@ class ClosedLoop:
     """The built diagram and handles to its systems."""
 
     diagram: Diagram
-    planner: TaskPlanner
+    planner: TaskPlanner | LocomotionPlanner
     cf_gen: CfGenSystem
     sampler: ContactFlowSampler
     monitor: FailureMonitorSystem
@@ -51,11 +63,13 @@ class ClosedLoop:
     scene: DrakeScene | None = None
     """The plant and scene graph (physical loops only)."""
     visualizer: MeshcatVisualizer | None = None
+    assist: PelvisAssist | None = None
+    """The scaled pelvis assist beside the policy executor (``assist_scale`` > 0 only)."""
 
 
 def build_kinematic_loop(
     scene: SceneSpec,
-    task: Task,
+    task: AnyTask,
     *,
     log_path: Path | None = None,
     config: CfGenConfig | None = None,
@@ -78,11 +92,13 @@ def build_kinematic_loop(
 
 
 def _add_planning(  # type: ignore[no-untyped-def]
-    builder: DiagramBuilder, scene: SceneSpec, task: Task, config, monitor, phase_check: float, robot_port, objects_port
-) -> tuple[TaskPlanner, CfGenSystem, ContactFlowSampler, FailureMonitorSystem]:
+    builder: DiagramBuilder, scene: SceneSpec, task: AnyTask, config, monitor, phase_check: float, robot_port, objects_port
+) -> tuple[TaskPlanner | LocomotionPlanner, CfGenSystem, ContactFlowSampler, FailureMonitorSystem]:
     """CF-Gen, the sampler and the monitor, wired to each other and to the robot and object ports."""
-    planner = TaskPlanner(scene, task, config)
-    cf = builder.AddSystem(CfGenSystem(planner=planner, phase_check_deviation=phase_check))
+    planner: TaskPlanner | LocomotionPlanner
+    planner = LocomotionPlanner(scene, task, config) if isinstance(task, LocomotionTask) else TaskPlanner(scene, task, config)
+    # CfGenSystem calls only what oc_drake.replanning.StagePlanner lists, which both planners offer.
+    cf = builder.AddSystem(CfGenSystem(planner=cast(TaskPlanner, planner), phase_check_deviation=phase_check))
     cf.set_name("cf_gen")
     sampler = builder.AddSystem(ContactFlowSampler())
     sampler.set_name("contact_flow_sampler")
@@ -117,22 +133,43 @@ def _add_logger(builder: DiagramBuilder, path: Path, robot_port, objects_port, c
 
 def build_policy_loop(
     scene: SceneSpec,
-    task: Task,
+    task: AnyTask,
     *,
     checkpoint: Path | OnnxPolicy,
     log_path: Path | None = None,
     config: CfGenConfig | None = None,
     meshcat: Meshcat | None = None,
     monitor: MonitorConfig | None = None,
+    assist_scale: float = 0.0,
+    gains: AssistGains | None = None,
 ) -> ClosedLoop:
     """The plant (robot and objects, PD actuators, 0.005 s) driven by the CF-Track policy in the closed loop.
 
-    ``checkpoint`` is a policy file (``.onnx``, `oc_drake.policy.model.export_onnx`) or one loaded by
-    `oc_drake.policy.onnx_policy.load_policy`; a file that is not a policy the executor runs raises
-    `InvalidPolicyError`. ``monitor`` defaults to `PHYSICAL_MONITOR`.
+    ``checkpoint`` is a policy file (``.onnx``, `oc_drake.policy.model.export_onnx`, absolute or
+    residual actions) or one loaded by `oc_drake.systems.policy_executor.load_executor_policy`; a
+    file that is not a policy the executor runs raises `InvalidPolicyError`. The executor reads
+    CF-Gen's plan (a residual policy's reference). ``monitor`` defaults to `PHYSICAL_MONITOR`.
+
+    ``assist_scale`` in [0, 1]: above 0 a `PelvisAssist` adds the assisted executor's pelvis
+    wrench (``gains``) times it, on the plant's applied-spatial-force input, and the loop's
+    ``assist`` reports its impulse; at 0 nothing is added.
+
+    Raises:
+        ValueError: ``assist_scale`` outside [0, 1].
     """
+    if not (np.isfinite(assist_scale) and 0.0 <= assist_scale <= 1.0):
+        raise ValueError(f"assist_scale: must lie in [0, 1], got {assist_scale!r}")
     return _build_physical_loop(
-        scene, task, "policy", checkpoint=checkpoint, log_path=log_path, config=config, meshcat=meshcat, monitor=monitor
+        scene,
+        task,
+        "policy",
+        checkpoint=checkpoint,
+        log_path=log_path,
+        config=config,
+        meshcat=meshcat,
+        monitor=monitor,
+        assist_scale=assist_scale,
+        gains=gains,
     )
 
 
@@ -157,7 +194,7 @@ at 5 cm the held box's lag in physics replanned healthy carries right after the 
 
 def build_assisted_loop(
     scene: SceneSpec,
-    task: Task,
+    task: AnyTask,
     *,
     log_path: Path | None = None,
     config: CfGenConfig | None = None,
@@ -177,7 +214,7 @@ def build_assisted_loop(
 
 def _build_physical_loop(  # type: ignore[no-untyped-def]
     scene: SceneSpec,
-    task: Task,
+    task: AnyTask,
     kind: str,
     *,
     log_path: Path | None,
@@ -186,6 +223,7 @@ def _build_physical_loop(  # type: ignore[no-untyped-def]
     checkpoint: Path | OnnxPolicy | None = None,
     gains: AssistGains | None = None,
     monitor: MonitorConfig | None = None,
+    assist_scale: float = 0.0,
 ) -> ClosedLoop:
     """The plant, its state readers, the planning half and an executor of ``kind`` (``policy`` or ``assisted``)."""
     drake = build_drake_scene(scene, visual=meshcat is not None)
@@ -209,15 +247,33 @@ def _build_physical_loop(  # type: ignore[no-untyped-def]
         objects.objects_output,
     )
     ex: PolicyExecutor | AssistedExecutor
+    assist: PelvisAssist | None = None
     if kind == "policy":
         assert checkpoint is not None
         half = {o.name: np.array(o.half_extents) for o in scene.movable_objects}
-        ex = builder.AddSystem(PolicyExecutor(checkpoint=checkpoint, half_extents=half, active_object=task.stages[0].object))
+        active = None if isinstance(task, LocomotionTask) else task.stages[0].object
+        ex = builder.AddSystem(
+            PolicyExecutor(
+                checkpoint=checkpoint,
+                half_extents=half,
+                active_object=active,
+                masses={o.name: o.mass for o in scene.movable_objects},
+                frictions={o.name: o.mu for o in scene.movable_objects},
+            )
+        )
         ex.set_name("cf_track_policy")
         builder.Connect(sampler.contact_flow_output, ex.contact_flow_input)
         builder.Connect(robot.robot_output, ex.robot_input)
         builder.Connect(objects.objects_output, ex.objects_input)
+        builder.Connect(cf.plan_output, ex.plan_input)
         action = ex.action_output
+        if assist_scale > 0.0:
+            assist = builder.AddSystem(PelvisAssist(plant=plant, robot=drake.robot, scale=assist_scale, gains=gains))
+            assist.set_name("pelvis_assist")
+            builder.Connect(cf.plan_output, assist.plan_input)
+            builder.Connect(plant.get_state_output_port(), assist.plant_state_input)
+            builder.Connect(plant.get_body_poses_output_port(), assist.body_poses_input)
+            builder.Connect(assist.pelvis_wrench_output, plant.get_applied_spatial_force_input_port())
     else:
         ex = builder.AddSystem(
             AssistedExecutor(
@@ -245,4 +301,4 @@ def _build_physical_loop(  # type: ignore[no-untyped-def]
         visualizer = MeshcatVisualizer.AddToBuilder(builder, drake.scene_graph, meshcat, MeshcatVisualizerParams())
     diagram = builder.Build()
     diagram.set_name(f"oc_drake_{kind}_loop")
-    return ClosedLoop(diagram, planner, cf, sampler, mon, ex, logger, drake, visualizer)
+    return ClosedLoop(diagram, planner, cf, sampler, mon, ex, logger, drake, visualizer, assist)

@@ -8,8 +8,10 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, EventStatus, LeafSystem
 
-from oc_drake.actions import absolute_targets, active_object_pose
+from oc_drake.actions import active_object_pose, joint_targets
+from oc_drake.assist import AssistedController
 from oc_drake.contact_flow import FLOW_SIZE
+from oc_drake.errors import InvalidPolicyError
 from oc_drake.models import g1
 from oc_drake.observation import (
     FRAME_OBS_SIZE,
@@ -18,13 +20,31 @@ from oc_drake.observation import (
     initial_history,
     policy_observation,
     push_history,
+    residual_extras,
 )
+from oc_drake.plan import Plan
 from oc_drake.policy.metadata import check_matches, executor_metadata
 from oc_drake.policy.onnx_policy import OnnxPolicy, load_policy
 from oc_drake.state import ObjectStates, RobotSnapshot
+from oc_drake.systems.contact_flow_sampler import control_tick
 from oc_drake.systems.profiling import timed_callback
 from oc_drake.systems.values import expect
 from oc_drake.timing import CONTROL_PERIOD_S
+
+
+def load_executor_policy(path: Path | str) -> OnnxPolicy:
+    """Load a policy file the executor runs, in either action mode (`executor_metadata` of the file's mode).
+
+    Raises:
+        InvalidPolicyError: as `oc_drake.policy.onnx_policy.load_policy`; a file in neither mode's
+            layout is refused against the layout of the mode it names.
+    """
+    try:
+        return load_policy(path)
+    except InvalidPolicyError as e:
+        if e.field != "metadata.action_mode":  # check_matches compares the mode first
+            raise
+    return load_policy(path, expected=executor_metadata("residual"))
 
 
 class PolicyExecutor(LeafSystem):
@@ -37,37 +57,61 @@ class PolicyExecutor(LeafSystem):
         - contact_flow
         - robot
         - objects
+        - plan
         output_ports:
         - desired_state
         - action
 
     Discrete state: the history (5 x 138, newest first), the last action (29), the PD desired
-    state (58: `oc_drake.actions.absolute_targets` of the action, then zero velocities) and a flag set
-    at the first update, which fills the history with its first frame. ``desired_state`` and
-    ``action`` are state outputs (held between ticks, no direct feedthrough).
+    state (58: the action's joint targets, then zero velocities) and a flag set at the first
+    update, which fills the history with its first frame. ``desired_state`` and ``action`` are
+    state outputs (held between ticks, no direct feedthrough).
+
+    The action mode is the policy file's (`oc_drake.actions.joint_targets`):
+
+    - ``absolute``: the targets are the nominal pose plus the scaled action; ``plan`` is not read.
+    - ``residual``: at each tick, with ``k`` the frame of the tick in the plan (``plan``, CF-Gen's
+      `Plan`), the observation gains `oc_drake.observation.residual_extras` of the reference at
+      ``k`` and the targets are the reference's joints at ``k`` plus the static feedforward
+      (`oc_drake.assist.AssistedController` of frame ``k``, its ``feedforward``: what the training
+      env's `train.env.episodes.ReferenceTrack` computes, without object states) over ``kp`` plus
+      the scaled action.
 
     The policy runs in ONNX Runtime on the CPU, one thread. Its file's metadata must match
-    `oc_drake.policy.metadata.executor_metadata` (joint order, observation layout, absolute actions
-    around the nominal pose, the G1's gains, 50 Hz), or loading it raises `InvalidPolicyError`.
+    `oc_drake.policy.metadata.executor_metadata` of its mode (joint order, observation layout, the
+    G1's gains, 50 Hz), or loading it raises `InvalidPolicyError`.
 
     Args:
         checkpoint: a policy file (``.onnx``, `oc_drake.policy.model.export_onnx`), or one already loaded.
         half_extents: object name -> (3,) bounding-box half extents, m.
         active_object: the object whose state the observation carries (``None``: no object).
+        masses: object name -> kg, the objects the hands may hold (the residual feedforward's grip).
+        frictions: object name -> Coulomb friction coefficient (the same).
     """
 
-    def __init__(self, *, checkpoint: Path | OnnxPolicy, half_extents: dict[str, np.ndarray], active_object: str | None) -> None:
+    def __init__(
+        self,
+        *,
+        checkpoint: Path | OnnxPolicy,
+        half_extents: dict[str, np.ndarray],
+        active_object: str | None,
+        masses: dict[str, float] | None = None,
+        frictions: dict[str, float] | None = None,
+    ) -> None:
         super().__init__()
         if isinstance(checkpoint, OnnxPolicy):
-            check_matches(checkpoint.metadata, executor_metadata())
+            check_matches(checkpoint.metadata, executor_metadata(checkpoint.metadata.action_mode))
             self._policy = checkpoint
         else:
-            self._policy = load_policy(checkpoint)
+            self._policy = load_executor_policy(checkpoint)
+        self.action_mode = self._policy.metadata.action_mode
+        self._controller = AssistedController(dict(masses or {}), dict(frictions or {}))
         self._half = {k: np.asarray(v, dtype=float) for k, v in half_extents.items()}
         self._active = active_object
         self.contact_flow_input = self.DeclareVectorInputPort("contact_flow", FLOW_SIZE)
         self.robot_input = self.DeclareAbstractInputPort("robot", AbstractValue.Make(None))
         self.objects_input = self.DeclareAbstractInputPort("objects", AbstractValue.Make(None))
+        self.plan_input = self.DeclareAbstractInputPort("plan", AbstractValue.Make(None))
         self._history = self.DeclareDiscreteState(HISTORY * FRAME_OBS_SIZE)
         self._action = self.DeclareDiscreteState(g1.NUM_JOINTS)
         nominal = np.concatenate([g1.NOMINAL_POSES[g1.DEFAULT_POSE], np.zeros(g1.NUM_JOINTS)])
@@ -92,10 +136,23 @@ class PolicyExecutor(LeafSystem):
             history = initial_history(frame)
         else:
             history = push_history(self.history(context), frame)
-        action = self._policy(policy_observation(flow, history))
+        obs = policy_observation(flow, history)
+        if self.action_mode == "residual":
+            plan = expect(self.plan_input.Eval(context), Plan, "plan")
+            reference = plan.reference
+            k = plan.frame(control_tick(context.get_time()))
+            action = self._policy(np.concatenate([obs, residual_extras(reference.joint_positions, k)]))
+            targets = joint_targets(
+                action,
+                "residual",
+                reference_positions=reference.joint_positions[min(max(k, 0), reference.num_frames - 1)],
+                feedforward=self._controller(reference, k).feedforward,
+            )
+        else:
+            action = self._policy(obs)
+            targets = joint_targets(action, "absolute")
         discrete_state.get_mutable_vector(self._history).SetFromVector(history.ravel())
         discrete_state.get_mutable_vector(self._action).SetFromVector(action)
-        targets = absolute_targets(action)
         discrete_state.get_mutable_vector(self._desired).SetFromVector(np.concatenate([targets, np.zeros(g1.NUM_JOINTS)]))
         discrete_state.get_mutable_vector(self._started).SetFromVector([1.0])
         return EventStatus.Succeeded()

@@ -66,6 +66,7 @@ SYSTEMS: dict[str, Spec] = {
     "ObjectStatesSystem": Spec("assisted", {"objects": FAST}, reader=True),
     "AssistedExecutor": Spec("assisted", {"desired_state": FAST, "pelvis_wrench": FAST, "assist": FAST}),
     "PolicyExecutor": Spec("policy"),
+    "PelvisAssist": Spec("policy_assist", {"assist": FAST, "pelvis_wrench": FAST}),
     "StandingControllerSystem": Spec("standing"),
 }
 """Every LeafSystem but `McapLogger`: it has no outputs, and its reset is refused by design (its own test checks that)."""
@@ -143,11 +144,11 @@ def _physical(kind: str, tmp_path_factory) -> Loop:  # type: ignore[no-untyped-d
 
     scene, goal = random_scenario("carry-box", 0)
     task = single_skill_task(goal)
-    if kind == "policy":
+    if kind in ("policy", "policy_assist"):
         from oc_drake.policy.model import random_checkpoint
 
         checkpoint = random_checkpoint(tmp_path_factory.mktemp("policy") / "random.onnx")
-        built = build_policy_loop(scene, task, checkpoint=checkpoint)
+        built = build_policy_loop(scene, task, checkpoint=checkpoint, assist_scale=0.5 if kind == "policy_assist" else 0.0)
     else:
         built = build_assisted_loop(scene, task)
     return _loop(built.diagram, lambda ctx: built.scene.set_initial_state(built.scene.plant.GetMyContextFromRoot(ctx)))

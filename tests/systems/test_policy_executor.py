@@ -1,4 +1,5 @@
-"""PolicyExecutor with a random-weight ONNX policy in the physical closed loop: contract, hold, history, reset."""
+"""PolicyExecutor in the physical closed loop: a random-weight absolute policy (contract, hold, history, reset) and
+residual policies (the reference and feedforward of the plan's frame, the observation's extra block)."""
 
 from __future__ import annotations
 
@@ -29,6 +30,9 @@ def test_port_sizes(loop):
     built, _, _ = loop
     ex = built.executor
     assert ex.desired_state_output.size() == 58 and ex.action_output.size() == 29 and ex.contact_flow_input.size() == 539
+    assert ex.action_mode == "absolute"
+    assert built.assist is None  # assist_scale 0: nothing added
+    assert not any(type(s).__name__ == "PelvisAssist" for s in built.diagram.GetSystems())
 
 
 def test_the_executor_runs_the_file_in_onnxruntime_and_refuses_a_mismatched_one(loop, tmp_path):
@@ -42,9 +46,9 @@ def test_the_executor_runs_the_file_in_onnxruntime_and_refuses_a_mismatched_one(
     built, _, checkpoint = loop
     assert isinstance(built.executor._policy, OnnxPolicy) and built.executor._policy.path == checkpoint
     scene, goal = random_scenario("carry-box", 1)
-    residual = dataclasses.replace(executor_metadata(), action_mode="residual")
+    residual = dataclasses.replace(executor_metadata(), action_mode="residual")  # residual, but the absolute layout
     policy = load_policy(checkpoint)
-    with pytest.raises(InvalidPolicyError, match=r"^metadata\.action_mode: expected 'absolute', found 'residual'$"):
+    with pytest.raises(InvalidPolicyError, match=r"^metadata\.input_size: expected 1548, found 1229$"):
         build_policy_loop(
             scene, single_skill_task(goal), checkpoint=OnnxPolicy(session=policy._session, metadata=residual, path=checkpoint)
         )
@@ -102,3 +106,145 @@ def test_the_update_is_the_action_mapping_and_the_observation_core(loop):
     desired = updated.get_vector(int(ex._desired)).value()
     np.testing.assert_array_equal(desired[:29], joint_targets(action, "absolute"))
     np.testing.assert_array_equal(desired[29:], np.zeros(29))
+
+
+# ---- residual actions ------------------------------------------------------------------------------
+
+
+def _linear_policy(path, weight: np.ndarray, mode: str = "residual"):
+    """A policy file computing ``action = weight @ observation`` (no bias), in ``mode``'s layout."""
+    import torch
+
+    from oc_drake.policy.metadata import executor_metadata
+    from oc_drake.policy.model import export_onnx
+
+    metadata = executor_metadata(mode)
+    module = torch.nn.Linear(metadata.input_size, 29, bias=False)
+    with torch.no_grad():
+        module.weight.copy_(torch.as_tensor(weight, dtype=torch.float32))
+    return export_onnx(module, path, metadata)
+
+
+RESIDUAL_SIZE = 1229 + 319
+AHEAD = 50
+"""The last flow offset: the policy below copies the reference's joints this many ticks ahead."""
+
+
+@pytest.fixture(scope="module")
+def ahead_policy(tmp_path_factory):
+    """A residual policy whose action is the extra block's last offset: the reference's joints 50 ticks ahead, minus nominal."""
+    w = np.zeros((29, RESIDUAL_SIZE))
+    w[np.arange(29), 1229 + 10 * 29 + np.arange(29)] = 1.0
+    return _linear_policy(tmp_path_factory.mktemp("residual") / "ahead.onnx", w)
+
+
+def test_a_residual_file_is_loaded_from_its_path_and_refused_in_the_absolute_layout(ahead_policy, tmp_path):
+    from oc_drake.errors import InvalidPolicyError
+    from oc_drake.systems.policy_executor import load_executor_policy
+
+    policy = load_executor_policy(ahead_policy)
+    assert policy.metadata.action_mode == "residual" and policy.metadata.input_size == RESIDUAL_SIZE
+    assert policy.metadata.observation_blocks[-1] == ("residual.reference_joint_positions", 319)
+    absolute = load_executor_policy(_linear_policy(tmp_path / "absolute.onnx", np.zeros((29, 1229)), "absolute"))
+    assert absolute.metadata.action_mode == "absolute"
+    # A residual file of the absolute layout: refused for the residual layout's size.
+    import onnx
+
+    from oc_drake.policy.metadata import METADATA_KEY, executor_metadata
+
+    model = onnx.load(str(tmp_path / "absolute.onnx"))
+    entry = next(p for p in model.metadata_props if p.key == METADATA_KEY)
+    import dataclasses
+
+    entry.value = dataclasses.replace(executor_metadata(), action_mode="residual").to_json()
+    bad = tmp_path / "mislabelled.onnx"
+    bad.write_bytes(model.SerializeToString())
+    with pytest.raises(InvalidPolicyError, match=r"mislabelled.onnx': metadata\.input_size: expected 1548, found 1229$"):
+        load_executor_policy(bad)
+
+
+def test_a_residual_policy_tracks_the_frame_of_the_tick_with_the_envs_feedforward_and_reads_the_reference_ahead(
+    ahead_policy,
+):
+    from oc_drake.assist import AssistedController
+    from oc_drake.models import g1
+    from train.env.episodes import ReferenceTrack
+
+    scene, goal = random_scenario("carry-box", 1)
+    built = build_policy_loop(scene, single_skill_task(goal), checkpoint=ahead_policy)
+    ex = built.executor
+    assert ex.action_mode == "residual"
+    simulator = Simulator(built.diagram)
+    built.scene.set_initial_state(built.scene.plant.GetMyContextFromRoot(simulator.get_mutable_context()))
+    simulator.AdvanceTo(0.1)
+    plan = built.cf_gen.plan_output.Eval(built.cf_gen.GetMyContextFromRoot(simulator.get_context()))
+    ref = plan.reference
+    # A tick inside the lift (the hands hold the box: the feedforward carries the grip), then the last tick.
+    lift = int(np.flatnonzero(ref.phase == ref.phase_names.index("lift"))[0]) + 3
+    masses = {o.name: o.mass for o in scene.movable_objects}
+    frictions = {o.name: o.mu for o in scene.movable_objects}
+    track = ReferenceTrack.of(ref, AssistedController(masses, frictions))  # the training env's per-frame feedforward
+    bare = ReferenceTrack.of(ref, AssistedController({}, {})).feedforward
+    assert np.abs(track.feedforward[lift] - bare[lift]).max() > 0.5  # the grip is in it
+    nominal = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
+    last = ref.num_frames - 1
+    for frame in (lift, last - 10, last + 30):
+        root = simulator.get_context().Clone()
+        root.SetTime((plan.start_tick + frame) * 0.02)
+        ctx = ex.GetMyContextFromRoot(root)
+        updated = ctx.get_discrete_state().Clone()
+        ex._Update(ctx, updated)
+        action = updated.get_vector(int(ex._action)).value()
+        ahead = ref.joint_positions[min(frame + AHEAD, last)]  # held at the reference's end, as the flow is
+        np.testing.assert_allclose(action, ahead - nominal, rtol=0, atol=1e-6)  # float32 inside the graph
+        k = min(frame, last)
+        expected = ref.joint_positions[k] + track.feedforward[k] / g1.KP + g1.ACTION_SCALE * action
+        desired = updated.get_vector(int(ex._desired)).value()
+        np.testing.assert_allclose(desired[:29], expected, rtol=1e-14, atol=1e-14)
+        np.testing.assert_array_equal(desired[29:], np.zeros(29))
+
+
+def test_a_zero_residual_policy_with_the_full_scaled_assist_stands_like_the_assisted_executor(tmp_path):
+    from oc_drake.tasks.locomotion import locomotion_scenario
+    from oc_drake.tasks.stages import robot_upright
+
+    zero = _linear_policy(tmp_path / "zero.onnx", np.zeros((29, RESIDUAL_SIZE)))
+    scene, task = locomotion_scenario("stand", 0, duration_s=1.0)
+    built = build_policy_loop(scene, task, checkpoint=zero, assist_scale=1.0)
+    assert built.assist is not None and built.assist.scale == 1.0
+    simulator = Simulator(built.diagram)
+    built.scene.set_initial_state(built.scene.plant.GetMyContextFromRoot(simulator.get_mutable_context()))
+    simulator.AdvanceTo(1.0)
+    root = simulator.get_context()
+    robot = built.cf_gen.robot_input.Eval(built.cf_gen.GetMyContextFromRoot(root)).state
+    assert robot_upright(robot)
+    # Zero actions: the targets are the assisted executor's 50 Hz targets (the held pose plus tau / kp).
+    from oc_drake.assist import AssistedController
+
+    plan = built.cf_gen.plan_output.Eval(built.cf_gen.GetMyContextFromRoot(root))
+    desired = built.executor.desired_state_output.Eval(built.executor.GetMyContextFromRoot(root))
+    assisted = AssistedController({}, {})(plan.reference, plan.frame(round(root.get_time() / 0.02))).joint_targets
+    np.testing.assert_allclose(desired[:29], assisted, rtol=0, atol=1e-12)
+    assert np.abs(assisted - scene.robot.joint_vector()).max() > 1e-3  # the feedforward is not nothing
+    force, torque = built.assist.impulses(built.assist.GetMyContextFromRoot(root))
+    assert force > 0.0 and torque >= 0.0
+
+
+@pytest.mark.parametrize("scale", [0.5, 0.25])
+def test_the_scaled_assist_is_that_fraction_of_the_full_one_at_the_same_state(scale, tmp_path_factory):
+    from oc_drake.tasks.locomotion import locomotion_scenario
+
+    zero = _linear_policy(tmp_path_factory.mktemp("zero") / "zero.onnx", np.zeros((29, RESIDUAL_SIZE)))
+    scene, task = locomotion_scenario("walk-to", 2)
+    outputs = []
+    for s in (1.0, scale):
+        built = build_policy_loop(scene, task, checkpoint=zero, assist_scale=s)
+        simulator = Simulator(built.diagram)
+        built.scene.set_initial_state(built.scene.plant.GetMyContextFromRoot(simulator.get_mutable_context()))
+        # The first wrench is made at t = 5 ms from the state there, which no wrench has touched yet.
+        simulator.AdvanceTo(0.006)
+        outputs.append(built.assist.assist(built.assist.GetMyContextFromRoot(simulator.get_context())))
+    full, part = outputs
+    assert np.linalg.norm(full.force) > 1.0  # the plan turns or walks from the start: the assist pulls
+    for name in ("force", "torque", "couple_force", "yaw_torque"):
+        np.testing.assert_array_equal(getattr(part, name), scale * getattr(full, name))
