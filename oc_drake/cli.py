@@ -177,20 +177,38 @@ def build_parser() -> argparse.ArgumentParser:
         "run",
         help="run a task in the closed-loop diagram (CF-Gen, sampler, executor, monitor, MCAP log)",
         description=(
-            "Run a meta-skill or chaining task from a random scene (--seed N) in the closed-loop diagram until it "
-            "completes. Writes log.mcap (every wire, Foxglove-readable), replay.html, summary.json and scene.yaml into "
-            "--out. Executors: kinematic (the plan played back, no physics), assisted (the physical plant: joint PD on the plan "
-            "plus a bounded pelvis wrench, whose impulse the summary reports) and policy (the plant driven by an exported "
-            "actor, --checkpoint F.onnx: ONNX with its metadata, loaded without running code from the file)."
+            "Run a meta-skill, a chaining task or a locomotion task (stand, walk-to) from a random scene (--seed N) in the "
+            "closed-loop diagram until it completes (a stand lasts --duration, 20 s by default). Writes log.mcap (every "
+            "wire, Foxglove-readable), replay.html, summary.json and scene.yaml into --out. Executors: kinematic (the plan "
+            "played back, no physics), assisted (the physical plant: joint PD on the plan plus a bounded pelvis wrench, whose "
+            "impulse the summary reports) and policy (the plant driven by an exported actor, --checkpoint F.onnx: ONNX with "
+            "its metadata, loaded without running code from the file; --assist-scale S adds the assisted executor's pelvis "
+            "wrench times S)."
         ),
     )
-    run.add_argument("--task", required=True, choices=list(_SKILLS + _CHAINS), help="a meta-skill or a chaining task")
+    run.add_argument(
+        "--task",
+        required=True,
+        choices=list(_SKILLS + _CHAINS + _LOCOMOTION),
+        help="a meta-skill, a chaining or a locomotion task",
+    )
     run.add_argument(
         "--executor", required=True, choices=["kinematic", "assisted", "policy"], help="what turns plans into motion"
     )
     run.add_argument("--seed", type=_seed, required=True, help="the random scene")
     run.add_argument("--checkpoint", type=Path, help="the policy file (.onnx, export_onnx) for --executor policy")
-    run.add_argument("--duration", type=_duration, default=900.0, help="simulated seconds at most (default 900, at most 3600)")
+    run.add_argument(
+        "--duration",
+        type=_duration,
+        help=f"simulated seconds at most (default {DEFAULT_RUN_S:g}; a stand's length, default {STAND_S:g}; at most 3600)",
+    )
+    run.add_argument(
+        "--assist-scale",
+        type=_finite_float,
+        default=0.0,
+        metavar="S",
+        help="with --executor policy: add the assisted executor's pelvis wrench times S, in [0, 1] (default 0: none)",
+    )
     run.add_argument("--out", type=_path, required=True, help="a new output folder (refused if it holds a run)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument(
@@ -198,8 +216,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument(
         "--disturb",
-        choices=["drop", "offset"],
-        help="drop: the carried object falls mid-transport; offset: the object moves up to 10 cm / 90 deg after the first plan",
+        choices=["drop", "offset", "push"],
+        help=(
+            "drop: the carried object falls mid-transport; offset: the object moves up to 10 cm / 90 deg after the first "
+            "plan; push: every 1 to 3 s the pelvis gets up to 0.5 m/s in x and y, 0.2 in z (physical executors)"
+        ),
     )
 
     diagram = sub.add_parser(
@@ -211,7 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
             "own layered layout does (Graphviz is not a PyPI package)."
         ),
     )
-    diagram.add_argument("--task", default="carry-box", choices=list(_SKILLS + _CHAINS), help="default carry-box")
+    diagram.add_argument("--task", default="carry-box", choices=list(_SKILLS + _CHAINS + _LOCOMOTION), help="default carry-box")
     diagram.add_argument("--executor", default="assisted", choices=["kinematic", "assisted", "policy"], help="default assisted")
     diagram.add_argument("--seed", type=_seed, default=0, help="the random scene (default 0)")
     diagram.add_argument("--out", type=_path, default=Path("diagram.svg"), help="the SVG to write (default diagram.svg)")
@@ -252,6 +273,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 DEMO_MAX_TIME_S = 120.0
 """Simulated seconds the carry demo runs at most."""
+DEFAULT_RUN_S = 900.0
+"""``run --duration``'s default, simulated s."""
+STAND_S = 20.0
+"""``run --task stand``'s default duration, simulated s (`oc_drake.tasks.locomotion.STAND_MIN_DURATION_S`)."""
 
 
 # ----------------------------------------------------------------------------------------------
@@ -414,6 +439,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 _SKILLS = ("carry-box", "relocate-ball", "push-suitcase", "slide-box", "kick-ball")
 _CHAINS = ("stack-boxes", "push-stack", "carry-push", "relocate-kick", "push-relocate")
+_LOCOMOTION = ("stand", "walk-to")
 
 
 def _plan(args: argparse.Namespace) -> int:
@@ -528,7 +554,12 @@ def _write_plan(args: argparse.Namespace, scene, reference, name: str, extra: di
 
 
 def _scenario(args: argparse.Namespace):  # type: ignore[no-untyped-def]
-    """The scene and task of ``--task`` and ``--seed``."""
+    """The scene and task of ``--task`` and ``--seed`` (and a stand's ``--duration``)."""
+    if args.task in _LOCOMOTION:
+        from oc_drake.tasks.locomotion import locomotion_scenario
+
+        duration = getattr(args, "duration", None)
+        return locomotion_scenario(args.task, args.seed, duration_s=STAND_S if duration is None else duration)
     if args.task in _CHAINS:
         from oc_drake.tasks.chains import chain_scenario
 
@@ -573,9 +604,12 @@ def _run(args: argparse.Namespace) -> int:
     if args.checkpoint is not None and args.executor != "policy":
         raise UsageError("--checkpoint", f"goes with --executor policy; the {args.executor} executor reads no policy")
     check_out_dir(args.out)
-    from oc_drake.run import load_checkpoint, run_task
+    from oc_drake.run import check_run_options, load_checkpoint, run_task
 
     scene, task = _scenario(args)
+    if args.duration is None:
+        args.duration = STAND_S if args.task == "stand" else DEFAULT_RUN_S
+    check_run_options(args.executor, task, args.disturb, args.assist_scale)
     meshcat = None
     if args.meshcat:
         if args.executor == "kinematic":
@@ -597,11 +631,18 @@ def _run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         meshcat=meshcat,
         disturb=args.disturb,
+        assist_scale=args.assist_scale,
     )
+    if args.task == "stand":
+        outcome = f"upright throughout: {'yes' if summary['upright_throughout'] else 'no'}"
+    elif args.task == "walk-to":
+        outcome = f"goal error {summary['goal_distance_m'] * 100:.1f} cm, {summary['goal_heading_error_deg']:.1f} deg"
+    else:
+        outcome = f"final object error {summary['final_object_error_m'] * 100:.1f} cm"
     print(
         f"{'succeeded' if summary['success'] else 'FAILED'}: {summary['task']} with the {summary['executor']} executor, "
         f"{summary['sim_time_s']:.1f} s simulated in {summary['wall_time_s']:.1f} s, {summary['replans']} replans, "
-        f"final object error {summary['final_object_error_m'] * 100:.1f} cm, assist impulse {summary['assist_impulse_Ns']:.0f} N s"
+        f"{outcome}, assist impulse {summary['assist_impulse_Ns']:.0f} N s"
     )
     print(summary["timing_table"])
     print(f"wrote {args.out / 'summary.json'}, {args.out / 'log.mcap'} and {args.out / 'replay.html'}")

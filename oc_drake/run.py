@@ -2,8 +2,13 @@
 
 Executors: ``kinematic`` (the plan played back, no physics), ``assisted`` (the physical plant:
 joint PD on the plan with static feedforward plus a bounded pelvis wrench, whose impulse every
-summary reports) and ``policy`` (the plant driven by an exported CF-Track actor; until training
-exists only random weights, so the robot falls).
+summary reports) and ``policy`` (the plant driven by an exported CF-Track actor, absolute or
+residual actions; ``assist_scale`` > 0 adds the assisted executor's pelvis wrench times it, and
+the summary reports its impulse).
+
+Tasks: a `Task` (objects and stages) or a `LocomotionTask` (``stand``, ``walk-to``: the robot
+alone, judged by `oc_drake.tasks.locomotion`). ``disturb`` ``push`` kicks the pelvis at the
+paper's intervals (`oc_drake.tasks.locomotion.push_schedule`, physical executors only).
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from pydrake.multibody.math import SpatialVelocity
 from pydrake.systems.analysis import Simulator
 from tqdm import tqdm
 
@@ -31,14 +37,18 @@ from oc_drake.disturb import (
 )
 from oc_drake.errors import UsageError
 from oc_drake.logs import RunLog, read_run_log
+from oc_drake.models import g1
 from oc_drake.models.scene import SceneSpec
 from oc_drake.planning.output import replay_from_arrays
+from oc_drake.planning.task_planner import TaskPlanner
+from oc_drake.planning.walk import LocomotionPlanner
 from oc_drake.runs import RunInterrupted, interruption, stop_on_signals, write_json, write_scene
 from oc_drake.state import ObjectStates
 from oc_drake.systems.assisted_executor import AssistedExecutor
-from oc_drake.systems.closed_loop import ClosedLoop, build_assisted_loop, build_kinematic_loop, build_policy_loop
+from oc_drake.systems.closed_loop import AnyTask, ClosedLoop, build_assisted_loop, build_kinematic_loop, build_policy_loop
 from oc_drake.systems.contact_flow_sampler import control_tick
 from oc_drake.systems.profiling import timing
+from oc_drake.tasks.locomotion import LocomotionTask, push_schedule, stand_success, upright_throughout
 from oc_drake.tasks.stages import REST_WINDOW_S, objects_at_rest, robot_upright
 from oc_drake.tasks.task import Task
 from oc_drake.timing import CONTROL_PERIOD_S
@@ -48,6 +58,8 @@ if TYPE_CHECKING:
 
 EXECUTORS = ("kinematic", "assisted", "policy")
 PHYSICAL_EXECUTORS = ("assisted", "policy")
+RUN_DISTURBANCES = (*DISTURBANCES, "push")
+"""What ``disturb`` may name: the object disturbances of `oc_drake.disturb` and the pelvis pushes."""
 SETTLE_S = 0.5
 """Simulated time after the task completes and the robot has stood up, s."""
 CHUNK_S = 0.1
@@ -70,19 +82,39 @@ def load_checkpoint(checkpoint: Path | None) -> OnnxPolicy:
             (the loader's `InvalidPolicyError` as its cause).
     """
     from oc_drake.errors import InvalidPolicyError
-    from oc_drake.policy.onnx_policy import load_policy
+    from oc_drake.systems.policy_executor import load_executor_policy
 
     if checkpoint is None:
         raise UsageError("--checkpoint", "the policy executor needs a policy file (.onnx, oc_drake.policy.model.export_onnx)")
     try:
-        return load_policy(checkpoint)
+        return load_executor_policy(checkpoint)
     except InvalidPolicyError as e:
         raise UsageError("--checkpoint", str(e)) from e
 
 
+def check_run_options(executor: str, task: AnyTask, disturb: str | None, assist_scale: float) -> None:
+    """Refuse an executor, disturbance or assist scale that `run_task` cannot run with ``task``.
+
+    Raises:
+        UsageError: naming ``--executor``, ``--disturb`` or ``--assist-scale``.
+    """
+    if executor not in EXECUTORS:
+        raise UsageError("--executor", f"unknown executor {executor!r} (known: {', '.join(EXECUTORS)})")
+    if not (np.isfinite(assist_scale) and 0.0 <= assist_scale <= 1.0):
+        raise UsageError("--assist-scale", f"must lie in [0, 1], got {assist_scale!r}")
+    if assist_scale != 0.0 and executor != "policy":
+        raise UsageError("--assist-scale", f"goes with --executor policy; the {executor} executor takes no scaled assist")
+    if disturb is not None and disturb not in RUN_DISTURBANCES:
+        raise UsageError("--disturb", f"unknown disturbance {disturb!r} (known: {', '.join(RUN_DISTURBANCES)})")
+    if disturb in DISTURBANCES and isinstance(task, LocomotionTask):
+        raise UsageError("--disturb", f"{disturb} moves the task's object; {task.name} has none (push kicks the robot)")
+    if disturb == "push" and executor not in PHYSICAL_EXECUTORS:
+        raise UsageError("--disturb", f"push kicks the plant's pelvis; the {executor} executor has no physics")
+
+
 def run_task(
     scene: SceneSpec,
-    task: Task,
+    task: AnyTask,
     *,
     executor: str,
     out_dir: Path,
@@ -93,6 +125,7 @@ def run_task(
     meshcat: Any = None,
     disturb: str | None = None,
     gains: AssistGains | None = None,
+    assist_scale: float = 0.0,
 ) -> dict[str, Any]:
     """Run ``task`` until it completes (or ``max_time_s``); write ``log.mcap``, ``replay.html``, ``summary.json``, ``diagram.svg``.
 
@@ -114,18 +147,19 @@ def run_task(
         max_time_s: simulated time at most, s.
         progress: show a progress bar over simulated time.
         meshcat: a `pydrake.geometry.Meshcat` to draw the physical loop in, live (run at real time), or ``None``.
-        disturb: ``drop`` or ``offset`` (`oc_drake.disturb`), or ``None``.
-        gains: the assisted executor's gains (`oc_drake.assist.AssistGains`).
+        disturb: ``drop`` or ``offset`` (`oc_drake.disturb`, tasks with objects), ``push`` (the pelvis,
+            physical executors), or ``None``.
+        gains: the assisted executor's gains (`oc_drake.assist.AssistGains`), also those of the
+            policy loop's scaled assist.
+        assist_scale: ``policy`` only: the assisted executor's pelvis wrench times this, in [0, 1],
+            added to the policy's loop (0: none).
     """
-    if executor not in EXECUTORS:
-        raise UsageError("--executor", f"unknown executor {executor!r} (known: {', '.join(EXECUTORS)})")
+    check_run_options(executor, task, disturb, assist_scale)
     policy = None
     if executor == "policy":
         from oc_drake.policy.onnx_policy import OnnxPolicy
 
         policy = checkpoint if isinstance(checkpoint, OnnxPolicy) else load_checkpoint(checkpoint)
-    if disturb is not None and disturb not in DISTURBANCES:
-        raise UsageError("--disturb", f"unknown disturbance {disturb!r} (known: {', '.join(DISTURBANCES)})")
     if meshcat is not None and executor not in PHYSICAL_EXECUTORS:
         raise UsageError(
             "--meshcat", f"draws the plant's scene graph, which the {executor} executor has none of; open replay.html instead"
@@ -139,7 +173,9 @@ def run_task(
         loop = build_assisted_loop(scene, task, log_path=log_path, gains=gains, meshcat=meshcat)
     else:
         assert policy is not None
-        loop = build_policy_loop(scene, task, checkpoint=policy, log_path=log_path, meshcat=meshcat)
+        loop = build_policy_loop(
+            scene, task, checkpoint=policy, log_path=log_path, meshcat=meshcat, assist_scale=assist_scale, gains=gains
+        )
     simulator = Simulator(loop.diagram)
     if loop.scene is not None:
         loop.scene.set_initial_state(loop.scene.plant.GetMyContextFromRoot(simulator.get_mutable_context()))
@@ -147,6 +183,8 @@ def run_task(
         simulator.set_target_realtime_rate(1.0)
     disturbances: list[Disturbance] = []
     rng = np.random.default_rng(seed)
+    push_times, push_velocities = push_schedule(rng, max_time_s) if disturb == "push" else (np.zeros(0), np.zeros((0, 3)))
+    pushes: list[dict[str, Any]] = []
     context = simulator.get_mutable_context()
     cf_context = loop.cf_gen.GetMyContextFromRoot(context)
     error: Exception | None = None
@@ -166,11 +204,27 @@ def run_task(
                 step = min(CHUNK_S, max_time_s - t)
                 if disturb == "offset" and not disturbances and t < OFFSET_AT_S <= t + step:
                     step = OFFSET_AT_S - t
+                due_push = len(pushes) < len(push_times) and push_times[len(pushes)] <= t + step + 1e-9
+                if due_push:
+                    step = float(push_times[len(pushes)]) - t
                 t = round(t + step, 10)
                 simulator.AdvanceTo(t)
                 bar.update(round(step, 3))
                 status = loop.cf_gen.status(cf_context)
-                if disturb is not None and not disturbances:
+                if due_push:
+                    pushes.append(_push(loop, context, t, push_velocities[len(pushes)]))
+                if isinstance(task, LocomotionTask):
+                    # A stand lasts the run; a walk ends SETTLE_S into the hold that follows it.
+                    if task.name == "walk-to" and isinstance(loop.planner, LocomotionPlanner):
+                        plan = loop.cf_gen.plan_output.Eval(cf_context)
+                        if loop.planner.walk_played_out(plan.reference, plan.frame(control_tick(t))):
+                            done_at = done_at if done_at is not None else t
+                            if t - done_at >= SETTLE_S:
+                                break
+                        else:
+                            done_at = None
+                    continue
+                if disturb in DISTURBANCES and not disturbances:
                     transport_since = transport_since if transport_since is not None or status.last_phase != "transport" else t
                     due = (
                         t >= OFFSET_AT_S
@@ -209,15 +263,21 @@ def run_task(
     }
     events: list[list[Any]] = []
     try:
-        summary.update(_outcome(loop, context, task, log, sim_time))
+        if isinstance(task, LocomotionTask):
+            summary.update(_locomotion_outcome(loop, context, task, log, sim_time))
+        else:
+            summary.update(_outcome(loop, context, task, log, sim_time))
         events = [list(e) for e in loop.cf_gen.status(cf_context).events]
     except Exception as e:
         if error is None:
             raise
         summary["summary_error"] = interruption(e)  # the state the exception left cannot be evaluated
+    if executor == "policy":
+        summary["assist_scale"] = assist_scale
     summary.update(
         {
             "disturbances": [vars(d) for d in disturbances],
+            "pushes": pushes,
             "sim_time_s": sim_time,
             "wall_time_s": wall,
             "realtime_factor": sim_time / wall if wall > 0 else None,
@@ -255,6 +315,9 @@ def run_task(
 
 def _outcome(loop: ClosedLoop, context: Any, task: Task, log: RunLog, sim_time: float) -> dict[str, Any]:
     """The summary's account of the task at the end of a run: success, stages, rest, replans, the assist's impulse."""
+    planner = loop.planner
+    if not isinstance(planner, TaskPlanner):
+        raise TypeError(f"a task with objects is judged by a TaskPlanner, not a {type(planner).__name__}")
     cf_context = loop.cf_gen.GetMyContextFromRoot(context)
     status = loop.cf_gen.status(cf_context)
     objects = loop.cf_gen.objects_input.Eval(cf_context)
@@ -264,13 +327,11 @@ def _outcome(loop: ClosedLoop, context: Any, task: Task, log: RunLog, sim_time: 
     window = float(log.objects.time[-1] - log.objects.time[-1 - back]) if back > 0 else 0.0
     before = ObjectStates(tuple(log.objects.names), log.objects.poses[-1 - back].copy(), np.zeros((len(log.objects.names), 6)))
     before = _in_order(before, objects.names)
-    at_rest = window > 0 and objects_at_rest(before, objects, loop.planner.object_names, window)
-    impulse_f, impulse_t = (0.0, 0.0)
-    if isinstance(loop.executor, AssistedExecutor):
-        impulse_f, impulse_t = loop.executor.impulses(loop.executor.GetMyContextFromRoot(context))
+    at_rest = window > 0 and objects_at_rest(before, objects, planner.object_names, window)
+    impulse_f, impulse_t = _impulses(loop, context)
     return {
-        "success": window > 0 and bool(loop.planner.task_success(objects, before, window, robot.state)),
-        "stages_complete": bool(loop.planner.success(objects)),
+        "success": window > 0 and bool(planner.task_success(objects, before, window, robot.state)),
+        "stages_complete": bool(planner.success(objects)),
         "objects_at_rest": at_rest,
         "robot_upright": robot_upright(robot.state),
         "final_object_error_m": final_object_error(task, objects.names, objects.poses),
@@ -279,6 +340,67 @@ def _outcome(loop: ClosedLoop, context: Any, task: Task, log: RunLog, sim_time: 
         "assist_impulse_Ns": impulse_f,
         "assist_angular_impulse_Nms": impulse_t,
         "mean_assist_force_N": impulse_f / sim_time if sim_time > 0 else 0.0,
+    }
+
+
+def _impulses(loop: ClosedLoop, context: Any) -> tuple[float, float]:
+    """The assist's force (N s) and torque (N m s) impulses so far: the assisted executor's or the scaled assist's."""
+    if isinstance(loop.executor, AssistedExecutor):
+        return loop.executor.impulses(loop.executor.GetMyContextFromRoot(context))
+    if loop.assist is not None:
+        return loop.assist.impulses(loop.assist.GetMyContextFromRoot(context))
+    return 0.0, 0.0
+
+
+def _locomotion_outcome(loop: ClosedLoop, context: Any, task: LocomotionTask, log: RunLog, sim_time: float) -> dict[str, Any]:
+    """The summary's account of a locomotion task (`oc_drake.tasks.locomotion`): success, the goal, uprightness, the assist."""
+    cf_context = loop.cf_gen.GetMyContextFromRoot(context)
+    status = loop.cf_gen.status(cf_context)
+    robot = loop.cf_gen.robot_input.Eval(cf_context).state
+    upright_all = upright_throughout(log.robot.base_position, log.robot.base_quaternion)
+    upright = robot_upright(robot)
+    distance: float | None = None
+    heading: float | None = None
+    if task.name == "stand":
+        complete = stand_success(True, sim_time)  # held for as long as a stand must
+        success = stand_success(upright_all, sim_time)
+    else:
+        distance, heading_rad = task.goal_errors(robot)
+        heading = float(np.degrees(heading_rad))
+        complete = task.at_goal(robot)
+        success = complete and upright
+    impulse_f, impulse_t = _impulses(loop, context)
+    return {
+        "success": bool(success),
+        "stages_complete": bool(complete),
+        "objects_at_rest": None,
+        "robot_upright": upright,
+        "upright_throughout": upright_all,
+        "goal": None if task.goal is None else list(task.goal),
+        "goal_distance_m": distance,
+        "goal_heading_error_deg": heading,
+        "final_object_error_m": None,
+        "replans": status.replans,
+        "failed_plans": status.failed_plans,
+        "assist_impulse_Ns": impulse_f,
+        "assist_angular_impulse_Nms": impulse_t,
+        "mean_assist_force_N": impulse_f / sim_time if sim_time > 0 else 0.0,
+    }
+
+
+def _push(loop: ClosedLoop, context: Any, t: float, velocity: np.ndarray) -> dict[str, Any]:
+    """Add ``velocity`` (3,) m/s, world frame, to the pelvis's linear velocity in the running plant now."""
+    assert loop.scene is not None  # pushes are refused for the kinematic loop
+    plant = loop.scene.plant
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    pelvis = plant.GetBodyByName(g1.BASE_BODY, loop.scene.robot)
+    V = plant.EvalBodySpatialVelocityInWorld(plant_context, pelvis)
+    before = np.array(V.translational())
+    plant.SetFreeBodySpatialVelocity(plant_context, pelvis, SpatialVelocity(np.array(V.rotational()), before + velocity))
+    return {
+        "time_s": t,
+        "velocity_m_s": [float(v) for v in velocity],
+        "pelvis_velocity_before_m_s": [float(v) for v in before],
     }
 
 

@@ -328,3 +328,59 @@ def test_run_kinematic_writes_summary_log_and_replay(tmp_path):
     assert summary["success"] is True and (tmp_path / "log.mcap").exists() and (tmp_path / "replay.html").exists()
     r = _run("run", "--task", "carry-box", "--executor", "kinematic", "--seed", "0", "--meshcat", "--out", str(tmp_path / "a"))
     assert r.returncode == 2 and r.stderr.startswith("error: --meshcat: draws the plant"), r.stderr
+
+
+def test_run_the_locomotion_tasks_kinematically(tmp_path):
+    r = _run("run", "--task", "walk-to", "--executor", "kinematic", "--seed", "2", "--out", str(tmp_path / "w"), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("succeeded: walk-to with the kinematic executor") and "goal error 0.0 cm, 0.0 deg" in r.stdout
+    summary = json.loads((tmp_path / "w" / "summary.json").read_text())
+    assert summary["success"] is True and len(summary["goal"]) == 3 and summary["sim_time_s"] < 60.0
+    # A stand shorter than 20 s: upright throughout, but no success (exit 1).
+    r = _run("run", "--task", "stand", "--executor", "kinematic", "--seed", "0", "--duration", "2", "--out", str(tmp_path / "s"))
+    assert r.returncode == 1, r.stderr
+    assert (
+        r.stdout.startswith("FAILED: stand with the kinematic executor, 2.0 s simulated")
+        and "upright throughout: yes" in r.stdout
+    )
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--executor", "policy", "--assist-scale", "1.5"], "--assist-scale: must lie in [0, 1], got 1.5"),
+        (["--executor", "policy", "--assist-scale", "-0.1"], "--assist-scale: must lie in [0, 1], got -0.1"),
+        (
+            ["--executor", "assisted", "--assist-scale", "0.5"],
+            "--assist-scale: goes with --executor policy; the assisted executor takes no scaled assist",
+        ),
+        (["--executor", "kinematic", "--disturb", "push"], "--disturb: push kicks the plant's pelvis; the kinematic executor"),
+        (["--executor", "assisted", "--disturb", "offset"], "--disturb: offset moves the task's object; stand has none"),
+    ],
+)
+def test_run_option_mistakes_are_one_line_before_anything_is_written(tmp_path, capsys, argv, message):
+    from oc_drake import cli
+
+    out = tmp_path / "out"
+    code = cli.main(["run", "--task", "stand", "--seed", "0", "--out", str(out), *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith(f"error: {message}") and err.count("\n") == 1, err
+    assert not out.exists()
+
+
+def test_run_assist_scale_must_be_a_number():
+    r = _run("run", "--task", "stand", "--executor", "policy", "--seed", "0", "--assist-scale", "nan", "--out", "x")
+    assert r.returncode == 2 and "argument --assist-scale: must be finite" in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_run_policy_with_a_scaled_assist_reports_its_impulse(tmp_path):
+    from oc_drake.policy.model import random_checkpoint
+
+    checkpoint = random_checkpoint(tmp_path / "random.onnx")
+    args = ["run", "--task", "stand", "--executor", "policy", "--checkpoint", str(checkpoint), "--seed", "1"]
+    r = _run(*args, "--duration", "1", "--assist-scale", "0.5", "--out", str(tmp_path / "half"), "--no-progress")
+    assert r.returncode == 1, r.stderr  # 1 s: a stand shorter than 20 s does not succeed
+    half = json.loads((tmp_path / "half" / "summary.json").read_text())
+    assert half["assist_scale"] == 0.5 and half["assist_impulse_Ns"] > 0.0 and half["mean_assist_force_N"] > 0.0
+    assert half["assist_impulse_Ns"] <= 0.5 * 200.0 * 1.0 + 1e-9  # half the 200 N bound, for 1 s
+    assert (tmp_path / "half" / "diagram.svg").read_text().count("pelvis_assist") >= 1

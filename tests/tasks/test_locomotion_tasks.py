@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from oc_drake.models import g1
 from oc_drake.planning.goals import robot_state_from_scene
 from oc_drake.planning.walk import LocomotionPlanner, walk_reference
 from oc_drake.spatial import yaw_quaternion
@@ -141,3 +142,84 @@ def test_the_stand_holds_the_standing_pose_for_its_duration():
     assert plan.num_frames == 101 and plan.phase_names == ("hold",)
     np.testing.assert_array_equal(plan.joint_positions, np.tile(scene.robot.joint_vector(), (101, 1)))
     assert np.all(plan.contacts == [False, False, True, True])  # hands off, both feet down
+
+
+# ---- runs ----------------------------------------------------------------------------------------
+
+
+def test_a_kinematic_stand_succeeds_over_twenty_seconds_and_fails_shorter(tmp_path):
+    from oc_drake.logs import read_run_log
+    from oc_drake.run import run_task
+
+    scene, task = locomotion_scenario("stand", 0)
+    summary = run_task(scene, task, executor="kinematic", out_dir=tmp_path / "a", seed=0, max_time_s=20.0, progress=False)
+    assert summary["success"] is True and summary["upright_throughout"] is True and summary["sim_time_s"] == pytest.approx(20.0)
+    assert summary["goal"] is None and summary["final_object_error_m"] is None and summary["replans"] == 0
+    log = read_run_log(tmp_path / "a" / "log.mcap")
+    assert len(log.robot.time) == 1001 and np.ptp(log.robot.base_position, axis=0).max() == 0.0  # held, every tick logged
+    short_scene, short = locomotion_scenario("stand", 0, duration_s=2.0)
+    summary = run_task(short_scene, short, executor="kinematic", out_dir=tmp_path / "b", max_time_s=2.0, progress=False)
+    assert summary["upright_throughout"] is True and summary["success"] is False  # upright, but not for 20 s
+
+
+def test_a_kinematic_walk_to_ends_at_its_goal_and_succeeds(tmp_path):
+    from oc_drake.run import run_task
+
+    scene, task = locomotion_scenario("walk-to", 0)
+    summary = run_task(scene, task, executor="kinematic", out_dir=tmp_path, seed=0, progress=False)
+    walk = walk_reference(robot_state_from_scene(scene), task.goal[:2], task.goal[2])
+    assert summary["success"] is True and summary["goal_distance_m"] < 1e-6 and summary["goal_heading_error_deg"] < 1e-6
+    # It ends 0.5 s (to the next 0.1 s step) into the hold after the walk, not at the 900 s limit.
+    assert walk.duration_s + 0.5 <= summary["sim_time_s"] <= walk.duration_s + 0.7
+    assert [e[1] for e in summary["events"]] == ["plan: stage 0 (walk-to robot)"]
+
+
+def test_an_assisted_walk_to_reaches_its_goal_in_physics(tmp_path):
+    from oc_drake.run import run_task
+
+    scene, task = locomotion_scenario("walk-to", 0)  # a 1 m walk with two turns, about 27 s, 7 s of wall time here
+    summary = run_task(scene, task, executor="assisted", out_dir=tmp_path, seed=0, progress=False)
+    assert summary["success"] is True, {k: summary[k] for k in ("goal_distance_m", "goal_heading_error_deg", "sim_time_s")}
+    assert summary["goal_distance_m"] < 0.05 and summary["upright_throughout"] is True
+    assert summary["sim_time_s"] < 40.0 and summary["assist_impulse_Ns"] > 0.0
+
+
+def test_an_assisted_stand_is_pushed_on_the_seeds_schedule_and_the_push_is_a_velocity_kick(tmp_path):
+    from pydrake.systems.analysis import Simulator
+
+    from oc_drake.run import _push, run_task
+    from oc_drake.systems.closed_loop import build_assisted_loop
+
+    scene, task = locomotion_scenario("stand", 4, duration_s=4.0)
+    summary = run_task(scene, task, executor="assisted", out_dir=tmp_path, seed=4, max_time_s=4.0, disturb="push", progress=False)
+    times, velocities = push_schedule(np.random.default_rng(4), 4.0)
+    assert len(times) >= 1 and [p["time_s"] for p in summary["pushes"]] == pytest.approx(list(times), abs=1e-9)
+    np.testing.assert_array_equal([p["velocity_m_s"] for p in summary["pushes"]], velocities)
+    assert summary["upright_throughout"] is True and summary["success"] is False  # 4 s: too short to count
+    # The kick: the pelvis's linear velocity gains exactly the push; its angular velocity is kept.
+    loop = build_assisted_loop(scene, task)
+    simulator = Simulator(loop.diagram)
+    context = simulator.get_mutable_context()
+    loop.scene.set_initial_state(loop.scene.plant.GetMyContextFromRoot(context))
+    simulator.AdvanceTo(0.3)
+    plant = loop.scene.plant
+    pelvis = plant.GetBodyByName(g1.BASE_BODY, loop.scene.robot)
+    before = plant.EvalBodySpatialVelocityInWorld(plant.GetMyContextFromRoot(context), pelvis)
+    kick = np.array([0.3, -0.4, 0.1])
+    record = _push(loop, context, 0.3, kick)
+    after = plant.EvalBodySpatialVelocityInWorld(plant.GetMyContextFromRoot(context), pelvis)
+    np.testing.assert_allclose(after.translational(), before.translational() + kick, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(after.rotational(), before.rotational(), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(record["pelvis_velocity_before_m_s"], before.translational(), rtol=0, atol=0)
+
+
+def test_locomotion_runs_refuse_object_disturbances_and_kinematic_pushes(tmp_path):
+    from oc_drake.errors import UsageError
+    from oc_drake.run import run_task
+
+    scene, task = locomotion_scenario("stand", 0)
+    with pytest.raises(UsageError, match=r"^--disturb: drop moves the task's object; stand has none"):
+        run_task(scene, task, executor="assisted", disturb="drop", out_dir=tmp_path / "a", progress=False)
+    with pytest.raises(UsageError, match=r"^--disturb: push kicks the plant's pelvis; the kinematic executor has no physics"):
+        run_task(scene, task, executor="kinematic", disturb="push", out_dir=tmp_path / "b", progress=False)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
