@@ -79,7 +79,7 @@ def test_the_cores_the_training_env_shares_with_the_diagram_load_neither_drake_n
         "oc_drake.tasks.chains",
         "oc_drake.planning.scenarios",
         "oc_drake.planning.supports",
-    "oc_drake.planning.walk",
+        "oc_drake.planning.walk",
         "oc_drake.assist",
         "oc_drake.observation",
         "oc_drake.contact_flow",
