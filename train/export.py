@@ -97,7 +97,7 @@ def export_checkpoint(checkpoint: Path, out: Path) -> dict[str, Any]:
     from oc_drake.policy.metadata import executor_metadata
     from oc_drake.policy.model import export_onnx
     from train import configs
-    from train.networks import G1_LAYOUT, Actor, BodySpec
+    from train.networks import G1_LAYOUT, Actor, BodySpec, layout_for
 
     _check_out(out)
     state = read_checkpoint(checkpoint)
@@ -108,7 +108,8 @@ def export_checkpoint(checkpoint: Path, out: Path) -> dict[str, Any]:
     net = cfg.network
     spec = BodySpec(net.kind, net.width, net.layers, net.heads, net.feedforward, tuple(net.hidden))
     try:
-        actor = Actor(G1_LAYOUT, spec, actions=g1.NUM_JOINTS, init_std=net.init_std, normalize=net.obs_normalization)
+        layout = layout_for(cfg.env.action_mode) if cfg.env.kind == "tracking" else G1_LAYOUT
+        actor = Actor(layout, spec, actions=g1.NUM_JOINTS, init_std=net.init_std, normalize=net.obs_normalization)
         actor.load_state_dict(dict(state["actor"]))
     except (RuntimeError, ValueError, TypeError) as e:
         raise _bad(checkpoint, f"its actor weights do not fit its config's network ({_first_line(e)})") from None

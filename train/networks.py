@@ -47,6 +47,10 @@ class ObservationLayout:
         history_frames: number of history frames (tokens), K = 5.
         history_frame_size: values per history frame (138).
         privileged_size: the critic's extra values after the policy observation (12); one token.
+        residual_frame_size: values per flow frame of the residual block that follows the history with
+            residual actions (29: the reference's joints at each flow offset,
+            `oc_drake.observation.residual_extras`), 0 without; the transformer joins each offset's to its
+            flow frame's token.
     """
 
     flow_frames: int = NUM_OFFSETS
@@ -54,11 +58,17 @@ class ObservationLayout:
     history_frames: int = HISTORY
     history_frame_size: int = FRAME_OBS_SIZE
     privileged_size: int = sum(size for _, size in CRITIC_BLOCKS)
+    residual_frame_size: int = 0
+
+    @property
+    def base_size(self) -> int:
+        """Length of the flow and history blocks (1229 for the G1)."""
+        return self.flow_frames * self.flow_frame_size + self.history_frames * self.history_frame_size
 
     @property
     def policy_size(self) -> int:
-        """Length of the policy observation (1229 for the G1)."""
-        return self.flow_frames * self.flow_frame_size + self.history_frames * self.history_frame_size
+        """Length of the policy observation (1229 for the G1; 1548 with the residual block)."""
+        return self.base_size + self.flow_frames * self.residual_frame_size
 
     @property
     def critic_size(self) -> int:
@@ -68,6 +78,13 @@ class ObservationLayout:
 
 G1_LAYOUT = ObservationLayout()
 """The CF-Track layout of `oc_drake.observation` (1229 policy, 1241 critic)."""
+G1_RESIDUAL_LAYOUT = ObservationLayout(residual_frame_size=g1.NUM_JOINTS)
+"""The layout with residual actions: the reference's joints at the flow offsets follow (1548 policy, 1560 critic)."""
+
+
+def layout_for(action_mode: str) -> ObservationLayout:
+    """The G1 observation layout of ``action_mode`` (``absolute``: `G1_LAYOUT`; ``residual``: `G1_RESIDUAL_LAYOUT`)."""
+    return G1_RESIDUAL_LAYOUT if action_mode == "residual" else G1_LAYOUT
 
 
 @dataclass(frozen=True)
@@ -120,7 +137,8 @@ class TokenTransformer(nn.Module):
         self.history_frame_size = layout.history_frame_size
         self.privileged = privileged
         tokens = layout.flow_frames + layout.history_frames + (1 if privileged else 0)
-        self.flow_embed = nn.Linear(layout.flow_frame_size, spec.width)
+        self.residual_frame_size = layout.residual_frame_size
+        self.flow_embed = nn.Linear(layout.flow_frame_size + layout.residual_frame_size, spec.width)
         self.history_embed = nn.Linear(layout.history_frame_size, spec.width)
         self.privileged_embed = nn.Linear(layout.privileged_size, spec.width) if privileged else None
         self.position = nn.Parameter(torch.zeros(tokens, spec.width))
@@ -133,9 +151,13 @@ class TokenTransformer(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Outputs for a batch of (normalized) observations."""
         n_flow = self.flow_frames * self.flow_frame_size
-        n_policy = n_flow + self.history_frames * self.history_frame_size
+        n_base = n_flow + self.history_frames * self.history_frame_size
+        n_policy = n_base + self.flow_frames * self.residual_frame_size
         flow = obs[:, :n_flow].reshape(-1, self.flow_frames, self.flow_frame_size)
-        history = obs[:, n_flow:n_policy].reshape(-1, self.history_frames, self.history_frame_size)
+        history = obs[:, n_flow:n_base].reshape(-1, self.history_frames, self.history_frame_size)
+        if self.residual_frame_size:
+            residual = obs[:, n_base:n_policy].reshape(-1, self.flow_frames, self.residual_frame_size)
+            flow = torch.cat([flow, residual], dim=-1)
         parts = [self.flow_embed(flow), self.history_embed(history)]
         if self.privileged_embed is not None:
             parts.append(self.privileged_embed(obs[:, n_policy:]).unsqueeze(1))

@@ -44,7 +44,7 @@ from oc_drake.errors import OcDrakeError
 from train import configs
 from train.amp import AmpLearner
 from train.configs import AssistConfig, TrainConfig, TrainingConfigError
-from train.networks import G1_LAYOUT, POLICY_GROUP, PRIVILEGED_GROUP, Actor, BodySpec, Critic, ObservationLayout
+from train.networks import G1_LAYOUT, POLICY_GROUP, PRIVILEGED_GROUP, Actor, BodySpec, Critic, ObservationLayout, layout_for
 
 CHECKPOINT_FORMAT = "oc_drake.train.checkpoint/1"
 """The ``format`` entry of every checkpoint this runner writes."""
@@ -285,7 +285,7 @@ class Runner:
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(cfg.seed + self.dist.rank)
 
-        self.layout = G1_LAYOUT
+        self.layout = layout_for(cfg.env.action_mode) if cfg.env.kind == "tracking" else G1_LAYOUT
         self.env = EnvAdapter(env_factory(cfg, self.device, cfg.seed + self.dist.rank), self.layout, self.device)
         self.obs = self.env.reset()
 

@@ -50,6 +50,7 @@ from oc_drake.observation import (
     frame_observation,
     policy_observation,
     push_history,
+    residual_extras,
 )
 from oc_drake.spatial import quat_to_rotation, rotation_to_quat
 from oc_drake.state import BodyPoses, RobotState
@@ -508,6 +509,8 @@ class TrackingEnv:
             flow = sample_flow_vector(self._refs.targets(), self._tick, p_WT, R_WT)
         with self._timed("observation"):
             policy = policy_observation(flow, self._history)
+            if self.cfg.action_mode == "residual":  # the reference's joints at the flow offsets follow
+                policy = np.concatenate([policy, residual_extras(self._refs.joints, self._tick, self._refs.length)], axis=-1)
             critic = np.concatenate([policy, critic_extras(state, bodies, flow)], axis=-1)
             self._arrays = {"policy": policy, "critic": critic}
         with self._timed("to_torch"):
