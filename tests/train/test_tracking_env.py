@@ -15,7 +15,7 @@ from oc_drake.contact_flow import sample_contact_flow
 from oc_drake.models import g1
 from oc_drake.models.mujoco_builder import build_mujoco_model
 from oc_drake.models.scene import default_scene
-from oc_drake.observation import ObjectPose, critic_extras, frame_observation, initial_history, push_history
+from oc_drake.observation import ObjectPose, critic_extras, frame_observation, initial_history, push_history, residual_extras
 from oc_drake.state import BodyPoses
 from train.env.amp import AMP_FRAME_SIZE
 from train.env.backend import CpuBackend
@@ -102,8 +102,11 @@ def test_observation_equals_the_cores_on_mujocos_state(spec, mscene, mode):
                 history = np.zeros((2,) + h.shape)
             history[i] = h
             expected = np.concatenate([flow, h.ravel()])
+            if mode == "residual":  # the reference's joints at the flow offsets follow, from the whole reference
+                expected = np.concatenate([expected, residual_extras(reference.joint_positions, tick)])
             np.testing.assert_allclose(obs["policy"][i].numpy(), expected, rtol=1e-5, atol=1e-5)
-            np.testing.assert_allclose(obs["critic"][i, 1229:].numpy(), critic_extras(state, bodies, flow), rtol=1e-5, atol=1e-5)
+            n = len(expected)
+            np.testing.assert_allclose(obs["critic"][i, n:].numpy(), critic_extras(state, bodies, flow), rtol=1e-5, atol=1e-5)
             if tick > 0:
                 # AMP's newest frame, from MuJoCo's kinematics directly
                 amp = extras["amp_obs"][i, :41].numpy()
