@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -290,6 +291,23 @@ def validate(cfg: TrainConfig) -> TrainConfig:
             "ppo.mini_batches",
             f"{cfg.ppo.mini_batches} exceeds the rollout batch env.num_envs * rollout = {cfg.env.num_envs * cfg.rollout}",
         )
+    unit = {"ppo.gamma": cfg.ppo.gamma, "ppo.lam": cfg.ppo.lam}
+    for field_name, number in unit.items():
+        if not (math.isfinite(number) and 0.0 < number <= 1.0):
+            raise TrainingConfigError(field_name, f"must lie in (0, 1], got {number}")
+    rates = {
+        "ppo.learning_rate": cfg.ppo.learning_rate,
+        "ppo.clip": cfg.ppo.clip,
+        "ppo.desired_kl": cfg.ppo.desired_kl,
+        "ppo.max_grad_norm": cfg.ppo.max_grad_norm,
+    }
+    for field_name, number in rates.items():
+        if not (math.isfinite(number) and number > 0.0):
+            raise TrainingConfigError(field_name, f"must be positive and finite, got {number}")
+    weights = {"ppo.entropy_coef": cfg.ppo.entropy_coef, "ppo.value_loss_coef": cfg.ppo.value_loss_coef}
+    for field_name, number in weights.items():
+        if not (math.isfinite(number) and number >= 0.0):
+            raise TrainingConfigError(field_name, f"must be finite and >= 0, got {number}")
     if not 0.0 <= cfg.amp.task_reward_lerp <= 1.0:
         raise TrainingConfigError("amp.task_reward_lerp", f"must lie in [0, 1], got {cfg.amp.task_reward_lerp}")
     if not 0.0 <= cfg.assist.initial <= 1.0:

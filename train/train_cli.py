@@ -11,6 +11,8 @@ checkpoint's folder unless ``--out`` says otherwise. Without ``--out`` a new run
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import sys
 import time
 from collections.abc import Sequence
@@ -23,8 +25,15 @@ from train import configs
 from train.configs import TrainConfig, TrainingConfigError
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a mistake is one line in the project's form (exit code 2)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"error: {self.prog}: {message}\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m train.train_cli", add_help=False)
+    parser = _Parser(prog="python -m train train", add_help=False)
     parser.add_argument("--config", choices=sorted(configs.CONFIGS), default=None)
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--resume", type=Path, default=None)
@@ -42,6 +51,21 @@ def _checkpoint_config(path: Path) -> TrainConfig:
     return configs.from_json(state["config"])
 
 
+def _tyro_cli(base: TrainConfig, args: list[str], description: str) -> TrainConfig:
+    """Tyro's parse of the overrides; its boxed error message becomes the project's one line (exit code 2)."""
+    if any(a in ("-h", "--help") for a in args):
+        return tyro.cli(TrainConfig, default=base, args=args, prog=_parser().prog, description=description)
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured), contextlib.redirect_stdout(captured):
+            return tyro.cli(TrainConfig, default=base, args=args, prog=_parser().prog, description=description)
+    except SystemExit as e:
+        text = [line.strip("│╭╮╰╯─-| ").strip() for line in captured.getvalue().splitlines()]
+        text = [line for line in text if line and not line.startswith(("For full helptext", "Perhaps", "Argument helptext"))]
+        reason = next((line for line in text if ":" in line), text[0] if text else "bad option")
+        raise TrainingConfigError("overrides", reason[:200]) from e
+
+
 def resolve(argv: Sequence[str]) -> tuple[TrainConfig, Path, Path | None]:
     """(config, output folder, checkpoint to resume) from the command line."""
     known, rest = _parser().parse_known_args(list(argv))
@@ -52,7 +76,7 @@ def resolve(argv: Sequence[str]) -> tuple[TrainConfig, Path, Path | None]:
         "Train CF-Track (PPO + AMP). Fixed flags: --config {smoke,cpu,paper}, --out DIR, --resume CKPT; "
         f"the overrides below show the values of the recipe {base.name!r}."
     )
-    cfg = configs.validate(tyro.cli(TrainConfig, default=base, args=rest, prog=_parser().prog, description=description))
+    cfg = configs.validate(_tyro_cli(base, rest, description))
     if known.out is not None:
         out = known.out
     elif known.resume is not None:

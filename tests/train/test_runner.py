@@ -251,3 +251,25 @@ def test_smoke_recipe_learns_on_the_fake_env(tmp_path):
     assert len(rewards) == 40
     first, last = sum(rewards[:10]) / 10, sum(rewards[-10:]) / 10
     assert last >= 2.0 * first, (first, last, time.perf_counter() - start)
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--config", "nope"], "error: python -m train train: argument --config: invalid choice"),
+        (["--config", "smoke", "--ppo.gama", "2"], "error: overrides: Unrecognized options: --ppo.gama"),
+        (["--config", "smoke", "--ppo.gamma", "abc"], "error: overrides: Error parsing --ppo.gamma"),
+        (["--config", "smoke", "--ppo.gamma", "2"], "error: ppo.gamma: must lie in (0, 1], got 2.0"),
+        (["--config", "smoke", "--ppo.learning-rate", "0"], "error: ppo.learning_rate: must be positive"),
+    ],
+)
+def test_a_bad_command_line_is_one_line_and_exit_two(tmp_path, flags, message):
+    import subprocess
+    import sys
+
+    r = subprocess.run(
+        [sys.executable, "-m", "train", "train", *flags, "--out", str(tmp_path / "run")], capture_output=True, text=True
+    )
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and r.stderr.startswith(message), r.stderr
+    assert not (tmp_path / "run").exists()
