@@ -6,15 +6,13 @@ from typing import Any
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.multibody.math import SpatialForce
-from pydrake.multibody.plant import ExternallyAppliedSpatialForce
-from pydrake.systems.framework import BasicVector, Context, DiscreteValues, EventStatus, LeafSystem
+from pydrake.systems.framework import BasicVector, Context, DiscreteValues, EventStatus
 
-from oc_drake.adapters import DrakeRobotAdapter
 from oc_drake.assist import AssistCommand, AssistedController, AssistGains, AssistOutput, ServoCommand, servo_step
 from oc_drake.models import g1
 from oc_drake.plan import Plan
 from oc_drake.state import ObjectStates
+from oc_drake.systems.assist_servo import AssistServo
 from oc_drake.systems.contact_flow_sampler import control_tick
 from oc_drake.systems.profiling import timed_callback
 from oc_drake.systems.values import expect
@@ -24,7 +22,7 @@ ASSIST_SIZE = AssistOutput.SIZE
 """Length of the ``assist`` output, an `oc_drake.assist.AssistOutput` in its flat form."""
 
 
-class AssistedExecutor(LeafSystem):
+class AssistedExecutor(AssistServo):
     """The ``assisted`` executor: the plan tracked in physics with help on the pelvis (see `oc_drake.assist`).
 
     .. pydrake_system::
@@ -78,17 +76,7 @@ class AssistedExecutor(LeafSystem):
         super().__init__()
         self.controller = AssistedController(masses, frictions, gains)
         self.gains = self.controller.gains
-        pelvis = plant.GetBodyByName(g1.BASE_BODY, robot)
-        self._pelvis = pelvis.index()
-        self._torso = plant.GetBodyByName(g1.TORSO_BODY, robot).index()
-        self._torso_row = int(self._torso)
-        self._wrench = [ExternallyAppliedSpatialForce(), ExternallyAppliedSpatialForce()]
-        """_CalcWrench's two forces (pelvis, torso): their bodies and points are fixed, their wrenches set at each call."""
-        for force, body in zip(self._wrench, (self._pelvis, self._torso), strict=True):
-            force.body_index = body
-            force.p_BoBq_B = np.zeros(3)
-        self._adapter = DrakeRobotAdapter(plant, robot)
-        self._nq = plant.num_positions()
+        self._DeclareServo(plant, robot)
         self.plan_input = self.DeclareAbstractInputPort("plan", AbstractValue.Make(None))
         self.objects_input = self.DeclareAbstractInputPort("objects", AbstractValue.Make(None))
         self.plant_state_input = self.DeclareVectorInputPort("plant_state", plant.num_multibody_states())
@@ -96,45 +84,13 @@ class AssistedExecutor(LeafSystem):
         initial = np.concatenate([np.asarray(initial_positions, dtype=float), np.zeros(g1.NUM_JOINTS)])
         self._desired = self.DeclareDiscreteState(BasicVector(initial))
         self._targets = self.DeclareDiscreteState(BasicVector(initial[: g1.NUM_JOINTS]))
-        self._command = self.DeclareDiscreteState(ServoCommand.SIZE)
-        """The last 50 Hz command, a `ServoCommand` in its flat form."""
-        self._started = self.DeclareDiscreteState(1)
-        self._assist = self.DeclareDiscreteState(AssistOutput.SIZE)
-        """The assist of the last physics step, an `AssistOutput` in its flat form."""
         self.DeclarePeriodicDiscreteUpdateEvent(CONTROL_PERIOD_S, 0.0, self._Update)
         self.DeclarePeriodicDiscreteUpdateEvent(PHYSICS_TIME_STEP_S, 0.0, self._UpdateServo)
         self.desired_state_output = self.DeclareStateOutputPort("desired_state", self._desired)
         self.joint_targets_output = self.DeclareStateOutputPort("joint_targets", self._targets)
         """The 50 Hz joint targets (plan + feedforward), without the physics-rate stiffness term."""
         self.assist_output = self.DeclareStateOutputPort("assist", self._assist)
-        self.pelvis_wrench_output = self.DeclareAbstractOutputPort(
-            "pelvis_wrench",
-            lambda: AbstractValue.Make([ExternallyAppliedSpatialForce(), ExternallyAppliedSpatialForce()]),
-            self._CalcWrench,
-            prerequisites_of_calc={self.discrete_state_ticket(self._assist)},
-        )
-
-    def impulses(self, context: Context) -> tuple[float, float]:
-        """The assist's force impulse (N s) and torque impulse (N m s) so far."""
-        a = self.assist(context)
-        return a.force_impulse, a.torque_impulse
-
-    def assist(self, context: Context) -> AssistOutput:
-        """The assist held in ``context`` (the ``assist`` output, named)."""
-        return AssistOutput.from_vector(context.get_discrete_state(self._assist).value())
-
-    def servo_command(self, context: Context) -> ServoCommand | None:
-        """The command the servo tracks in ``context``, or ``None`` before the first 50 Hz update."""
-        if context.get_discrete_state(self._started).value()[0] < 0.5:
-            return None
-        return ServoCommand.from_vector(context.get_discrete_state(self._command).value())
-
-    def _CalcWrench(self, context: Context, output: AbstractValue) -> None:
-        wrenches = self.assist(context).body_wrenches()
-        pelvis, torso = self._wrench  # set_value copies them into the output
-        pelvis.F_Bq_W = SpatialForce(wrenches[0])
-        torso.F_Bq_W = SpatialForce(wrenches[1])
-        output.set_value(self._wrench)
+        self._DeclareWrenchOutput()
 
     def command(self, context: Context) -> AssistCommand:
         """The command for the plan in ``context`` at its time (what the next 50 Hz update stores)."""
@@ -153,9 +109,7 @@ class AssistedExecutor(LeafSystem):
 
     @timed_callback
     def _UpdateServo(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
-        x = self.plant_state_input.Eval(context)
-        state = self._adapter.from_vectors(x[: self._nq], x[self._nq :])
-        torso = self.body_poses_input.Eval(context)[self._torso_row].translation()
+        state, torso = self._ServoInputs(context, self.plant_state_input, self.body_poses_input)
         desired, assist = servo_step(
             self.servo_command(context), context.get_time(), state, torso, self.assist(context), self.gains
         )

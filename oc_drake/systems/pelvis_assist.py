@@ -6,21 +6,18 @@ from typing import Any
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.multibody.math import SpatialForce
-from pydrake.multibody.plant import ExternallyAppliedSpatialForce
-from pydrake.systems.framework import Context, DiscreteValues, EventStatus, LeafSystem
+from pydrake.systems.framework import Context, DiscreteValues, EventStatus
 
-from oc_drake.adapters import DrakeRobotAdapter
-from oc_drake.assist import AssistedController, AssistGains, AssistOutput, ServoCommand, servo_step
-from oc_drake.models import g1
+from oc_drake.assist import AssistedController, AssistGains, ServoCommand, servo_step
 from oc_drake.plan import Plan
+from oc_drake.systems.assist_servo import AssistServo
 from oc_drake.systems.contact_flow_sampler import control_tick
 from oc_drake.systems.profiling import timed_callback
 from oc_drake.systems.values import expect
 from oc_drake.timing import CONTROL_PERIOD_S, PHYSICS_TIME_STEP_S
 
 
-class PelvisAssist(LeafSystem):
+class PelvisAssist(AssistServo):
     """The pelvis wrench of the assisted executor times ``scale``, for a loop whose joints another executor drives.
 
     .. pydrake_system::
@@ -56,55 +53,14 @@ class PelvisAssist(LeafSystem):
         self.scale = float(scale)
         self.controller = AssistedController({}, {}, gains)
         self.gains = self.controller.gains
-        self._pelvis = plant.GetBodyByName(g1.BASE_BODY, robot).index()
-        self._torso = plant.GetBodyByName(g1.TORSO_BODY, robot).index()
-        self._torso_row = int(self._torso)
-        self._wrench = [ExternallyAppliedSpatialForce(), ExternallyAppliedSpatialForce()]
-        """_CalcWrench's two forces (pelvis, torso): their bodies and points are fixed, their wrenches set at each call."""
-        for force, body in zip(self._wrench, (self._pelvis, self._torso), strict=True):
-            force.body_index = body
-            force.p_BoBq_B = np.zeros(3)
-        self._adapter = DrakeRobotAdapter(plant, robot)
-        self._nq = plant.num_positions()
+        self._DeclareServo(plant, robot)
         self.plan_input = self.DeclareAbstractInputPort("plan", AbstractValue.Make(None))
         self.plant_state_input = self.DeclareVectorInputPort("plant_state", plant.num_multibody_states())
         self.body_poses_input = self.DeclareAbstractInputPort("body_poses", plant.get_body_poses_output_port().Allocate())
-        self._command = self.DeclareDiscreteState(ServoCommand.SIZE)
-        """The last 50 Hz command, a `ServoCommand` in its flat form."""
-        self._started = self.DeclareDiscreteState(1)
-        self._assist = self.DeclareDiscreteState(AssistOutput.SIZE)
-        """The assist of the last physics step, an `AssistOutput` in its flat form."""
         self.DeclarePeriodicDiscreteUpdateEvent(CONTROL_PERIOD_S, 0.0, self._Update)
         self.DeclarePeriodicDiscreteUpdateEvent(PHYSICS_TIME_STEP_S, 0.0, self._UpdateServo)
         self.assist_output = self.DeclareStateOutputPort("assist", self._assist)
-        self.pelvis_wrench_output = self.DeclareAbstractOutputPort(
-            "pelvis_wrench",
-            lambda: AbstractValue.Make([ExternallyAppliedSpatialForce(), ExternallyAppliedSpatialForce()]),
-            self._CalcWrench,
-            prerequisites_of_calc={self.discrete_state_ticket(self._assist)},
-        )
-
-    def assist(self, context: Context) -> AssistOutput:
-        """The assist held in ``context`` (the ``assist`` output, named)."""
-        return AssistOutput.from_vector(context.get_discrete_state(self._assist).value())
-
-    def impulses(self, context: Context) -> tuple[float, float]:
-        """The applied (scaled) wrench's force impulse (N s) and torque impulse (N m s) so far."""
-        a = self.assist(context)
-        return a.force_impulse, a.torque_impulse
-
-    def servo_command(self, context: Context) -> ServoCommand | None:
-        """The command the servo tracks in ``context``, or ``None`` before the first 50 Hz update."""
-        if context.get_discrete_state(self._started).value()[0] < 0.5:
-            return None
-        return ServoCommand.from_vector(context.get_discrete_state(self._command).value())
-
-    def _CalcWrench(self, context: Context, output: AbstractValue) -> None:
-        wrenches = self.assist(context).body_wrenches()
-        pelvis, torso = self._wrench  # set_value copies them into the output
-        pelvis.F_Bq_W = SpatialForce(wrenches[0])
-        torso.F_Bq_W = SpatialForce(wrenches[1])
-        output.set_value(self._wrench)
+        self._DeclareWrenchOutput()
 
     @timed_callback
     def _Update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
@@ -118,9 +74,7 @@ class PelvisAssist(LeafSystem):
 
     @timed_callback
     def _UpdateServo(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
-        x = self.plant_state_input.Eval(context)
-        state = self._adapter.from_vectors(x[: self._nq], x[self._nq :])
-        torso = self.body_poses_input.Eval(context)[self._torso_row].translation()
+        state, torso = self._ServoInputs(context, self.plant_state_input, self.body_poses_input)
         _, assist = servo_step(
             self.servo_command(context), context.get_time(), state, torso, self.assist(context), self.gains, scale=self.scale
         )

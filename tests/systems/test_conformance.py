@@ -70,7 +70,8 @@ SYSTEMS: dict[str, Spec] = {
     "StandingControllerSystem": Spec("standing"),
 }
 """Every LeafSystem but `McapLogger`: it has no outputs, and its reset is refused by design (its own test checks that)."""
-NOT_HERE = {"McapLogger"}
+NOT_HERE = {"McapLogger", "AssistServo"}
+"""`McapLogger` (see `SYSTEMS`) and `AssistServo`, the base that `AssistedExecutor` and `PelvisAssist` share (no ports of its own)."""
 
 
 def _leaf_system_classes() -> dict[str, type]:
