@@ -135,17 +135,18 @@ class AssistConfig:
         enabled: whether the schedule runs (off: the scale stays at ``initial``).
         initial: starting assist scale (1: full assist, 0: none).
         step: decrease per passed check.
-        metric: ``"episode_length"`` (mean steps of the last finished episodes) or ``"step_reward"`` (mean
-            per-step task reward of the iteration).
-        threshold: the metric value to pass (steps, or reward per step).
+        metric: ``"episode_length"`` (mean steps of the last finished episodes), ``"survival"`` (the share
+            of the last finished episodes that ended in a time-out, not a fall or a lost object) or
+            ``"step_reward"`` (mean per-step task reward of the iteration).
+        threshold: the metric value to pass (steps, a share in [0, 1], or reward per step).
         patience: iterations to wait after a decrease (or the start) before the next check.
-        window: finished episodes averaged for ``episode_length``.
+        window: finished episodes averaged for ``episode_length`` and ``survival``.
     """
 
     enabled: bool = False
     initial: float = 0.0
     step: float = 0.1
-    metric: Literal["episode_length", "step_reward"] = "episode_length"
+    metric: Literal["episode_length", "survival", "step_reward"] = "episode_length"
     threshold: float = 400.0
     patience: int = 50
     window: int = 200
@@ -161,7 +162,7 @@ class EnvConfig:
         action_mode: ``"absolute"`` (joint targets = nominal + scale * action) or ``"residual"`` (offsets from the
             reference's joint positions).
         episode_length: episode length in policy steps (time-out).
-        task: the tracking env's task (`train.env.factory.TASKS`: ``stand``, ``walk-to``).
+        task: the tracking env's task (`train.env.factory.TASKS`: ``stand``, ``walk-to``, ``locomotion``).
         assist: whether the pelvis assist acts in the tracking env (the curriculum lowers its scale).
         randomization: whether the paper's domain randomization and pushes are on.
     """
@@ -170,7 +171,7 @@ class EnvConfig:
     num_envs: int = 4096
     action_mode: Literal["absolute", "residual"] = "absolute"
     episode_length: int = 500
-    task: Literal["stand", "walk-to"] = "stand"
+    task: Literal["stand", "walk-to", "locomotion"] = "stand"
     assist: bool = False
     randomization: bool = True
 
@@ -218,20 +219,27 @@ def paper() -> TrainConfig:
 
 
 def cpu() -> TrainConfig:
-    """The laptop recipe: 256 envs, residual actions, the assist curriculum, an MLP 256-256 for actor and critic.
+    """The laptop recipe: 256 envs of ``locomotion`` (stands and walks), residual actions, the assist curriculum.
 
-    The MLP: a transformer forward and backward over 16 tokens costs several times the env step on two cores
-    (docs/training.md has the measurement); the bare-PPO calibration that learned to stand used an MLP 256-256.
+    What learned on two cores (docs/training.md, "CPU training runs"): an MLP 256-256 for actor and
+    critic (a transformer forward and backward over 16 tokens costs several times the env step
+    here), an initial action std of 0.1 (at 1.0 the action-rate penalty outweighs the tracking
+    reward and ending episodes pays; at 0.3 no trend), a fixed learning rate of 1e-4 (the adaptive
+    schedule sat at its 1e-5 floor), one torch thread. The assist starts at full scale and drops by
+    0.1 whenever at least 90 % of the last 200 finished episodes ran to their time-out. AMP is off:
+    its expert windows and discriminator were not part of the runs that learned here.
     """
     return TrainConfig(
         name="cpu",
         device="cpu",
+        threads=1,
         max_iterations=3000,
         save_interval=100,
-        env=EnvConfig(kind="tracking", num_envs=256, action_mode="residual", episode_length=500),
-        network=NetworkConfig(kind="mlp", hidden=(256, 256)),
-        amp=AmpConfig(replay_size=50_000),
-        assist=AssistConfig(enabled=True, initial=1.0, step=0.1, metric="episode_length", threshold=400.0, patience=50),
+        env=EnvConfig(kind="tracking", num_envs=256, action_mode="residual", episode_length=500, task="locomotion", assist=True),
+        network=NetworkConfig(kind="mlp", hidden=(256, 256), init_std=0.1),
+        ppo=PpoConfig(learning_rate=1e-4, schedule="fixed"),
+        amp=AmpConfig(enabled=False, replay_size=50_000),
+        assist=AssistConfig(enabled=True, initial=1.0, step=0.1, metric="survival", threshold=0.9, patience=50),
     )
 
 

@@ -215,14 +215,14 @@ class AssistSchedule:
         self.scale = cfg.initial
         self.since = 0
 
-    def update(self, episode_length: float | None, step_reward: float) -> bool:
+    def update(self, episode_length: float | None, step_reward: float, survival: float | None = None) -> bool:
         """Count one iteration with its figures; whether the scale dropped."""
         if not self.cfg.enabled or self.scale <= 0.0:
             return False
         self.since += 1
         if self.since < self.cfg.patience:
             return False
-        value = episode_length if self.cfg.metric == "episode_length" else step_reward
+        value = {"episode_length": episode_length, "survival": survival, "step_reward": step_reward}[self.cfg.metric]
         if value is None or value < self.cfg.threshold:
             return False
         self.scale = max(0.0, round(self.scale - self.cfg.step, 9))
@@ -349,6 +349,7 @@ class Runner:
 
         self.episode_returns: deque[float] = deque(maxlen=cfg.assist.window)
         self.episode_lengths: deque[float] = deque(maxlen=cfg.assist.window)
+        self.episode_time_outs: deque[float] = deque(maxlen=cfg.assist.window)
         self.current_return = torch.zeros(self.env.num_envs, device=self.device)
         self.current_length = torch.zeros(self.env.num_envs, device=self.device)
 
@@ -428,6 +429,9 @@ class Runner:
                 if dones.any():
                     self.episode_returns.extend(self.current_return[dones].tolist())
                     self.episode_lengths.extend(self.current_length[dones].tolist())
+                    time_outs = extras.get("time_outs")
+                    if time_outs is not None:
+                        self.episode_time_outs.extend(time_outs.to(dones.device)[dones].float().tolist())
                     self.current_return[dones] = 0.0
                     self.current_length[dones] = 0.0
                 for name, value in extras.get("log", {}).items():
@@ -507,7 +511,8 @@ class Runner:
                 self.iteration += 1
                 self.env_steps += batch
                 episode_length = _mean(self.episode_lengths)
-                dropped = self.assist.update(episode_length, row_rollout["mean_reward"])
+                survival = _mean(self.episode_time_outs)
+                dropped = self.assist.update(episode_length, row_rollout["mean_reward"], survival)
                 self._sync_assist()
                 row: dict[str, Any] = {
                     "iteration": self.iteration,
@@ -515,6 +520,7 @@ class Runner:
                     "mean_reward": row_rollout["mean_reward"],
                     "mean_episode_length": episode_length,
                     "mean_episode_return": _mean(self.episode_returns),
+                    "survival": survival,
                     "assist_scale": self.assist.scale,
                     "assist_dropped": dropped,
                     "env_steps_per_s": batch / (collect + learn),

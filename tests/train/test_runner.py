@@ -164,6 +164,24 @@ def test_assist_schedule_steps_down_when_the_metric_passes_after_patience():
     assert scales == pytest.approx([1.0, 1.0, 0.7, 0.7, 0.4, 0.4, 0.1, 0.1, 0.0, 0.0])
 
 
+def test_the_survival_metric_counts_time_outs_among_finished_episodes():
+    schedule = AssistSchedule(AssistConfig(enabled=True, initial=1.0, step=0.5, metric="survival", threshold=0.9, patience=1))
+    assert not schedule.update(500.0, 1.0, 0.85)  # long episodes and a high reward do not count, survival does
+    assert not schedule.update(500.0, 1.0, None)  # no finished episode yet
+    assert schedule.update(10.0, 0.0, 0.9)
+    assert schedule.scale == 0.5
+
+
+def test_survival_reaches_the_metrics_and_drives_the_schedule(tmp_path):
+    # The fake env's episodes all end in time-outs (32 steps, errors stay below its failure bound at the start).
+    assist = AssistConfig(enabled=True, initial=1.0, step=0.5, metric="survival", threshold=0.5, patience=1)
+    cfg = tiny(assist=assist, rollout=40)
+    Runner(cfg, out_dir=tmp_path, env_factory=lambda c, d, s: FakeTrackingEnv(c.env.num_envs, device=d, seed=s)).train()
+    got = rows(tmp_path)
+    assert got[0]["survival"] is not None and 0.0 <= got[0]["survival"] <= 1.0
+    assert [row["assist_dropped"] for row in got] == [row["survival"] >= 0.5 for row in got]
+
+
 def test_assist_scale_reaches_the_env_and_the_metrics(tmp_path):
     envs: list[FakeTrackingEnv] = []
 

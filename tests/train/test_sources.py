@@ -213,3 +213,57 @@ def test_object_kinds_follow_the_stages_skills():
     kinds = object_kinds(scenario.scene, scenario.task)
     assert len(kinds) == len(scenario.scene.movable_objects)
     assert kinds[0] == "relocate"  # the ball is relocated first, then kicked: its first stage's class
+
+
+class _Tagged:
+    """A stand-in source whose episodes are its tag (MixtureSource passes them through)."""
+
+    def __init__(self, tag):
+        self.tag = tag
+
+    def episode(self, world, rng):
+        return self.tag
+
+
+def test_a_mixture_draws_its_sources_with_their_probabilities():
+    from train.env.episodes import MixtureSource
+
+    mix = MixtureSource([_Tagged("stand"), _Tagged("walk")], [0.3, 0.7])
+    rng = np.random.default_rng(4)
+    draws = [mix.episode(0, rng) for _ in range(20_000)]
+    share = draws.count("stand") / len(draws)
+    # binomial standard error at n = 20,000 and p = 0.3 is 0.0032: 5 of them
+    assert abs(share - 0.3) < 0.016
+    again = [mix.episode(0, np.random.default_rng(4)) for _ in range(3)]
+    assert again == [MixtureSource([_Tagged("stand"), _Tagged("walk")], [0.3, 0.7]).episode(0, np.random.default_rng(4))] * 3
+
+
+@pytest.mark.parametrize(
+    ("sources", "weights", "message"),
+    [([], [], "sources"), ([_Tagged("a")], [1.0, 2.0], "weights"), ([_Tagged("a"), _Tagged("b")], [1.0, 0.0], "weights")],
+)
+def test_a_bad_mixture_names_its_argument(sources, weights, message):
+    from train.env.episodes import MixtureSource
+
+    with pytest.raises(ValueError, match=message):
+        MixtureSource(sources, weights)
+
+
+def test_the_locomotion_task_mixes_stands_and_walks():
+    from train.env.episodes import MixtureSource, StandSource
+    from train.env.factory import LOCOMOTION_STAND_SHARE, make_tracking_env
+
+    env = make_tracking_env(
+        task="locomotion",
+        num_envs=2,
+        seed=0,
+        action_mode="residual",
+        episode_length=50,
+        assist=True,
+        randomization=False,
+        threads=0,
+    )
+    source = env.episodes
+    assert isinstance(source, MixtureSource)
+    assert isinstance(source.sources[0], StandSource) and isinstance(source.sources[1], WalkToSource)
+    assert source.probabilities.tolist() == pytest.approx([LOCOMOTION_STAND_SHARE, 1 - LOCOMOTION_STAND_SHARE])

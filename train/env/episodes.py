@@ -188,3 +188,36 @@ class StandSource:
             object_reference=None if active is None else reference.object_poses[:, active].copy(),
             half_extents=np.array([o.half_extents for o in movable], dtype=np.float64).reshape(-1, 3),
         )
+
+
+class MixtureSource:
+    """Each episode from one of several sources, drawn with fixed probabilities: a mix of tasks.
+
+    Every source must give episodes of the same backend structure (the env installs any episode
+    in any world). The draw uses the env's generator, so a seeded env stays deterministic.
+
+    Args:
+        sources: the sources.
+        weights: their relative probabilities (positive; normalized here).
+
+    Raises:
+        ValueError: naming the argument, for no source, a weight count that differs from the
+            sources', or a weight that is not a positive finite number.
+    """
+
+    def __init__(self, sources: Sequence[EpisodeSource], weights: Sequence[float]) -> None:
+        if not sources:
+            raise ValueError("sources: MixtureSource needs at least one source")
+        if len(weights) != len(sources):
+            raise ValueError(f"weights: expected {len(sources)} weights (one per source), got {len(weights)}")
+        w = np.asarray(weights, dtype=np.float64)
+        if not np.all(np.isfinite(w) & (w > 0.0)):
+            raise ValueError(f"weights: expected positive finite numbers, got {list(weights)}")
+        self.sources = list(sources)
+        self.probabilities = w / w.sum()
+        self._cumulative = np.cumsum(self.probabilities)
+
+    def episode(self, world: int, rng: np.random.Generator) -> Episode:
+        """See `EpisodeSource.episode`: a source by its probability, then its episode."""
+        i = int(np.searchsorted(self._cumulative, rng.random(), side="right"))
+        return self.sources[min(i, len(self.sources) - 1)].episode(world, rng)

@@ -17,12 +17,20 @@ from oc_drake.timing import CONTROL_PERIOD_S
 from train.env.backend import CpuBackend
 from train.env.domain import PaperRandomization
 from train.env.env import EnvConfig, TrackingEnv
-from train.env.episodes import EpisodeSource, StandSource
+from train.env.episodes import EpisodeSource, MixtureSource, StandSource
 from train.env.reward import PaperReward
 from train.env.sources import WalkToSource
 
-TASKS = ("stand", "walk-to")
-"""The tasks a recipe can name: hold the standing pose, or walk to a goal 1 to 3 m away."""
+TASKS = ("stand", "walk-to", "locomotion")
+"""The tasks a recipe can name: hold the standing pose, walk to a goal 1 to 3 m away, or both
+(``locomotion``: each episode a stand with probability `LOCOMOTION_STAND_SHARE`, else a walk)."""
+
+LOCOMOTION_STAND_SHARE = 0.3
+"""The share of ``locomotion`` episodes that are stands (the rest are walks, which also start and
+end standing)."""
+
+WALK_POOL_SIZE = 64
+"""Walks planned ahead for ``walk-to`` and ``locomotion`` (about 0.45 s each here)."""
 
 
 def make_tracking_env(
@@ -62,8 +70,16 @@ def make_tracking_env(
     template = build_mujoco_model(scene)
     if task == "stand":
         source = StandSource(scene, duration_s=duration_s)
+    elif task == "walk-to":
+        source = WalkToSource(WALK_POOL_SIZE, seed=seed, scene=scene, feedforward=residual)
     else:
-        source = WalkToSource(seed=seed, scene=scene, feedforward=residual)
+        source = MixtureSource(
+            [
+                StandSource(scene, duration_s=duration_s),
+                WalkToSource(WALK_POOL_SIZE, seed=seed, scene=scene, feedforward=residual),
+            ],
+            [LOCOMOTION_STAND_SHARE, 1.0 - LOCOMOTION_STAND_SHARE],
+        )
     backend = CpuBackend([template] * num_envs, threads=threads)
     config = EnvConfig(action_mode=action_mode, assist=assist, max_episode_s=duration_s, seed=seed)
     return TrackingEnv(
