@@ -262,8 +262,15 @@ def test_the_locomotion_task_mixes_stands_and_walks():
         assist=True,
         randomization=False,
         threads=0,
+        walk_pool_size=2,
     )
     source = env.episodes
     assert isinstance(source, MixtureSource)
     assert isinstance(source.sources[0], StandSource) and isinstance(source.sources[1], WalkToSource)
     assert source.probabilities.tolist() == pytest.approx([LOCOMOTION_STAND_SHARE, 1 - LOCOMOTION_STAND_SHARE])
+    # the walks are scenarios at training seeds, never at an evaluation seed (below 1,000,000)
+    walk = source.sources[1]
+    assert len(walk.walks) == 2
+    for i, (_reference, goal) in enumerate(walk.walks):
+        scenario = make_scenario("walk-to", 1_000_000 + i)
+        assert goal.tolist() == scenario.walk_goal.tolist()

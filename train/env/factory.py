@@ -20,6 +20,7 @@ from train.env.env import EnvConfig, TrackingEnv
 from train.env.episodes import EpisodeSource, MixtureSource, StandSource
 from train.env.reward import PaperReward
 from train.env.sources import WalkToSource
+from train.references import scenario_seed
 
 TASKS = ("stand", "walk-to", "locomotion")
 """The tasks a recipe can name: hold the standing pose, walk to a goal 1 to 3 m away, or both
@@ -30,7 +31,9 @@ LOCOMOTION_STAND_SHARE = 0.3
 end standing)."""
 
 WALK_POOL_SIZE = 64
-"""Walks planned ahead for ``walk-to`` and ``locomotion`` (about 0.45 s each here)."""
+"""Walks planned ahead for ``walk-to`` and ``locomotion`` (about 0.45 s each here). They are the
+scenarios at the training seeds of the env's seed (`train.references.scenario_seed`), so no
+walk of the evaluation seeds (below 1,000,000) is trained on."""
 
 
 def make_tracking_env(
@@ -44,6 +47,7 @@ def make_tracking_env(
     randomization: bool,
     device: torch.device | str = "cpu",
     threads: int = 2,
+    walk_pool_size: int = WALK_POOL_SIZE,
 ) -> TrackingEnv:
     """The env for ``task`` over ``num_envs`` CPU worlds (see the module docstring).
 
@@ -57,6 +61,7 @@ def make_tracking_env(
         randomization: whether the paper's domain randomization and pushes are on.
         device: where the env's tensors go.
         threads: physics threads.
+        walk_pool_size: walks planned ahead (``walk-to``, ``locomotion``).
 
     Raises:
         ValueError: naming the field, for an unknown task.
@@ -71,12 +76,12 @@ def make_tracking_env(
     if task == "stand":
         source = StandSource(scene, duration_s=duration_s)
     elif task == "walk-to":
-        source = WalkToSource(WALK_POOL_SIZE, seed=seed, scene=scene, feedforward=residual)
+        source = WalkToSource(walk_pool_size, seed=scenario_seed(seed, 0), scene=scene, feedforward=residual)
     else:
         source = MixtureSource(
             [
                 StandSource(scene, duration_s=duration_s),
-                WalkToSource(WALK_POOL_SIZE, seed=seed, scene=scene, feedforward=residual),
+                WalkToSource(walk_pool_size, seed=scenario_seed(seed, 0), scene=scene, feedforward=residual),
             ],
             [LOCOMOTION_STAND_SHARE, 1.0 - LOCOMOTION_STAND_SHARE],
         )
