@@ -245,6 +245,21 @@ def load_expert(cfg: TrainConfig, env: Any) -> torch.Tensor:
     return cast(torch.Tensor, source(cfg.amp.expert_count)).float()
 
 
+def _drop_rows_after(path: Path, iteration: int) -> None:
+    """Keep only the rows of ``path`` up to ``iteration``: a run resumed from an earlier checkpoint rewrites the rest."""
+    if not path.exists():
+        return
+    kept = []
+    for line in path.read_text().splitlines(keepends=True):
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a row cut short when the run was killed
+        if isinstance(row, dict) and isinstance(row.get("iteration"), int) and row["iteration"] <= iteration:
+            kept.append(line if line.endswith("\n") else line + "\n")
+    path.write_text("".join(kept))
+
+
 def _mean(values: Any) -> float | None:
     return float(sum(values) / len(values)) if len(values) else None
 
@@ -487,7 +502,9 @@ class Runner:
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             (self.out_dir / "config.json").write_text(json.dumps(configs.to_dict(self.cfg), indent=2, sort_keys=True))
-            metrics = (self.out_dir / "metrics.jsonl").open("a")
+            metrics_path = self.out_dir / "metrics.jsonl"
+            _drop_rows_after(metrics_path, self.iteration)
+            metrics = metrics_path.open("a")
             if self.cfg.tensorboard:
                 from torch.utils.tensorboard import SummaryWriter
 

@@ -104,6 +104,15 @@ def test_two_iterations_then_resume_continues_at_iteration_three(tmp_path):
     assert steps == {3 * cfg.ppo.epochs * cfg.ppo.mini_batches}  # the optimizer went on, not restarted
 
 
+def test_resuming_from_an_earlier_checkpoint_rewrites_the_rows_after_it(tmp_path):
+    cfg = replace(tiny(), max_iterations=3)
+    Runner(cfg, out_dir=tmp_path).train()
+    with (tmp_path / "metrics.jsonl").open("a") as f:
+        f.write('{"iteration": 4, "mean_rew')  # a row cut short by a kill
+    Runner(cfg, out_dir=tmp_path, resume=tmp_path / "model_1.pt").train()
+    assert [row["iteration"] for row in rows(tmp_path)] == [1, 2, 3]
+
+
 def test_cli_trains_resumes_from_the_checkpoint_config_and_reports_errors(tmp_path, capsys):
     assert main(["--config", "smoke", "--out", str(tmp_path), "--max-iterations", "1", *SMALL_FLAGS]) == 0
     assert main(["--resume", str(tmp_path / "latest.pt"), "--max-iterations", "2"]) == 0
