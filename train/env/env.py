@@ -55,14 +55,17 @@ from oc_drake.observation import (
 from oc_drake.spatial import quat_to_rotation, rotation_to_quat
 from oc_drake.state import BodyPoses, RobotState
 from oc_drake.timing import CONTROL_PERIOD_S, PHYSICS_TIME_STEP_S, SUBSTEPS
-from train.env.amp import AMP_FRAME_SIZE, AMP_HISTORY, amp_frame
+from train.env.amp import AMP_FRAME_SIZE, AMP_HISTORY, ExpertMotion, amp_frame, sample_expert_windows
 from train.env.assist import assist_xfrc, pelvis_wrench_batch
 from train.env.backend import PhysicsBackend
-from train.env.episodes import Episode, EpisodeSource
+from train.env.episodes import Episode, EpisodeSource, source_motions
 from train.rewards import TerminationConfig, compute_terminations
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
+
+EXPERT_SEED_OFFSET = 0x414D50
+"""The expert windows' generator is seeded with (`EnvConfig.seed`, this): its draws leave the env's own stream alone."""
 
 _CONTACT_COLUMNS = slice(45, 49)
 """The contact flags in a `FlowTargets` frame (after the 5 bodies' 9 values)."""
@@ -291,6 +294,8 @@ class TrackingEnv:
     - ``reset()``: every world starts a new episode; returns the observations (as above).
     - ``get_observations()``: the last observations.
     - ``set_assist_scale(scale)``: every world's assist factor (a float, or (N,)): the curriculum.
+    - ``expert_amp_observations(count)``: (count, 410) expert AMP windows for the discriminator,
+      from the episode source's references and the expert clips (`expert_motions`).
 
     Attributes:
         num_envs: N.
@@ -313,6 +318,9 @@ class TrackingEnv:
         reward: the reward function (default `train.env.reward.PaperReward`, the paper's table).
         randomization: domain-randomization hooks (none by default).
         device: the tensors' device (default: the backend's, CPU for `CpuBackend`).
+        expert_clips: motions that are AMP expert data only, besides the source's references
+            (`train.env.sources.clip_motions` of a clip folder).
+        expert_clip_share: the share of expert windows drawn from ``expert_clips`` (when there are any).
     """
 
     num_actions: int = g1.NUM_JOINTS
@@ -326,7 +334,13 @@ class TrackingEnv:
         reward: RewardFn | None = None,
         randomization: DomainRandomization | None = None,
         device: torch.device | str | None = None,
+        expert_clips: Sequence[ExpertMotion] = (),
+        expert_clip_share: float = 0.5,
     ) -> None:
+        if not (np.isfinite(expert_clip_share) and 0.0 <= expert_clip_share <= 1.0):
+            raise ValueError(f"expert_clip_share: expected a share in [0, 1], got {expert_clip_share!r}")
+        self.expert_clips = list(expert_clips)
+        self.expert_clip_share = float(expert_clip_share)
         self.backend = backend
         self.episodes = episodes
         self.cfg = config or EnvConfig()
@@ -342,6 +356,7 @@ class TrackingEnv:
         self.max_episode_length = int(round(self.cfg.max_episode_s / CONTROL_PERIOD_S))
         self._window = self.max_episode_length + max(OFFSETS) + 2
         self.rng = np.random.default_rng(self.cfg.seed)
+        self._expert_rng = np.random.default_rng((self.cfg.seed, EXPERT_SEED_OFFSET))
         L = backend.layout
         self._adapter = MujocoRobotAdapter(backend.template.model, BASE_JOINT)
         self._refs = _References(n)
@@ -396,6 +411,39 @@ class TrackingEnv:
     def observation_arrays(self) -> dict[str, FloatArray]:
         """The last observations as float64 numpy arrays (``policy`` (N, 1229), ``critic`` (N, 1241)), before the float32 cast."""
         return {k: v.copy() for k, v in self._arrays.items()}
+
+    def expert_motions(self) -> list[ExpertMotion]:
+        """The motions expert windows are drawn from: the episode source's references and the expert clips.
+
+        With clips, the source's weigh ``1 - expert_clip_share`` in all and the clips'
+        ``expert_clip_share`` (each group keeps its own proportions); without, the source's alone.
+        A source that lists no references (`train.env.episodes.source_motions`) needs clips and a share of 1.
+
+        Raises:
+            TypeError: the source lists no references and the clips do not stand in for it.
+        """
+        share = self.expert_clip_share if self.expert_clips else 0.0
+        groups: list[tuple[list[ExpertMotion], float]] = []
+        if share < 1.0:
+            groups.append((source_motions(self.episodes), 1.0 - share))
+        if share > 0.0:
+            groups.append((self.expert_clips, share))
+        motions = []
+        for listed, part in groups:
+            total = sum(m.weight for m in listed)
+            motions += [m.reweighted(part / total) for m in listed]
+        return motions
+
+    def expert_amp_observations(self, count: int) -> torch.Tensor:
+        """(count, 410) float32 expert AMP observations on the env's device, drawn from `expert_motions`.
+
+        Each window is a motion by its weight, then its newest frame uniformly
+        (`train.env.amp.sample_expert_windows`): the window a robot exactly on that motion shows
+        there. The draws come from the env's expert generator (seeded by `EnvConfig.seed`), so a
+        seeded env gives the same windows.
+        """
+        windows = torch.from_numpy(sample_expert_windows(self.expert_motions(), int(count), self._expert_rng))
+        return windows if self.device.type == "cpu" else windows.to(self.device)
 
     # -- profiling -----------------------------------------------------------------------------
 

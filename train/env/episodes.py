@@ -10,6 +10,10 @@ pelvis targets, both from `oc_drake.assist.AssistedController`).
 feet in contact, the scene's objects held where they start). The sources of CF-Gen plans,
 motion clips and walks are in `train.env.sources`.
 
+A source that can list what it draws from has ``expert_motions()``: its references as
+`train.env.amp.ExpertMotion` (with the objects its episodes observe and the probability it draws
+each), the AMP expert data (`source_motions`). The `EpisodeSource` protocol does not require it.
+
 An episode may bring its own scene (`Episode.scene`: a library plan's scene, with its object
 sizes, masses and props): the env installs it in the world (`PhysicsBackend.set_world_scenes`)
 before the reset. It must have the backend's structure (`train.env.backend.structure_key`).
@@ -30,6 +34,7 @@ from oc_drake.reference import Keyframe, Reference, hold_reference
 from oc_drake.spatial import quat_to_rotation, rotation_log
 from oc_drake.state import RobotState
 from oc_drake.timing import CONTROL_PERIOD_S
+from train.env.amp import ExpertMotion
 
 if TYPE_CHECKING:
     from oc_drake.models.mujoco_builder import MujocoScene
@@ -132,6 +137,29 @@ class EpisodeSource(Protocol):
         ...
 
 
+class ListsMotions(Protocol):
+    """An episode source that lists its references for the AMP expert data."""
+
+    def expert_motions(self) -> list[ExpertMotion]:
+        """Every reference it draws episodes from, weighted by the probability it draws each."""
+        ...
+
+
+def source_motions(source: EpisodeSource) -> list[ExpertMotion]:
+    """``source.expert_motions()``, the references an episode source draws from (`ListsMotions`).
+
+    Raises:
+        TypeError: naming the source's type, for a source that cannot list them.
+    """
+    listing = getattr(source, "expert_motions", None)
+    if listing is None:
+        raise TypeError(
+            f"episode source {type(source).__name__}: lists no references (it has no expert_motions()), so it "
+            "gives no AMP expert windows"
+        )
+    return list(listing())
+
+
 def _controller(scene: SceneSpec) -> AssistedController:
     movable = scene.movable_objects
     return AssistedController({o.name: o.mass for o in movable}, {o.name: o.mu for o in movable})
@@ -168,6 +196,27 @@ class StandSource:
         if key not in self._episodes:
             self._episodes[key] = self._build(scene)
         return self._episodes[key]
+
+    def expert_motions(self) -> list[ExpertMotion]:
+        """See `ListsMotions`: each distinct scene's hold, weighted by the share of worlds that hold it.
+
+        The hold's objects stay where the scene puts them; the first movable object is observed.
+        """
+        worlds: dict[int, list[int]] = {}
+        for w, scene in enumerate(self._scenes):
+            worlds.setdefault(id(scene), []).append(w)
+        motions = []
+        for holding in worlds.values():
+            episode = self.episode(holding[0], np.random.default_rng(0))
+            reference = episode.reference
+            T = reference.num_frames
+            active = np.full(T, -1 if episode.active_object is None else episode.active_object, dtype=np.int64)
+            motions.append(
+                ExpertMotion(
+                    reference, reference.object_poses[:, :, :3], active, episode.domain_id, len(holding) / len(self._scenes)
+                )
+            )
+        return motions
 
     def _build(self, scene: SceneSpec) -> Episode:
         pose = scene.robot.base_pose()
@@ -221,3 +270,18 @@ class MixtureSource:
         """See `EpisodeSource.episode`: a source by its probability, then its episode."""
         i = int(np.searchsorted(self._cumulative, rng.random(), side="right"))
         return self.sources[min(i, len(self.sources) - 1)].episode(world, rng)
+
+    def expert_motions(self) -> list[ExpertMotion]:
+        """See `ListsMotions`: every source's motions, their weights scaled to the source's probability.
+
+        Raises:
+            TypeError: a source cannot list its references (`source_motions`).
+        """
+        motions = []
+        for source, p in zip(self.sources, self.probabilities.tolist(), strict=True):
+            listed = source_motions(source)
+            if not listed:
+                raise ValueError(f"sources: {type(source).__name__} lists no references")
+            total = sum(m.weight for m in listed)
+            motions += [m.reweighted(p / total) for m in listed]
+        return motions

@@ -15,6 +15,10 @@ structure (`Episode.scene`), so the env can install it in any of its worlds.
 - `WalkToSource`: CF-Gen's walk (`train.references.walk_reference`) from a random standing pose
   to a goal 1 to 3 m away, from a pool planned ahead (a walk takes about 60 ms to plan).
 
+AMP expert data: every source lists its references (`expert_motions`, `train.env.amp.ExpertMotion`)
+with the objects its episodes observe and the probability it draws each; `clip_motions` lists
+motion clips (a folder of ``.npz`` files, `python -m train fetch-clips`) that are expert data only.
+
 Reference-state initialization: with ``random_start`` (the default) an episode starts at a
 frame drawn uniformly from all but the last (`train.motion.sample_start`), the robot in the
 reference's pose with finite-difference velocities, each movable object at the reference's
@@ -38,6 +42,7 @@ from oc_drake.planning.goals import robot_state_from_scene
 from oc_drake.reference import Reference
 from oc_drake.state import RobotState
 from oc_drake.tasks.task import Task
+from train.env.amp import ExpertMotion
 from train.env.backend import StructureError, add_env_sensors, structure_key
 from train.env.episodes import Episode, ReferenceTrack, _controller
 from train.motion import MotionClip, clip_to_reference, load_reference, sample_start, state_at
@@ -133,6 +138,69 @@ def _episode(
         scene=prepared,
         object_kinds=kinds,
     )
+
+
+def active_objects(scene: SceneSpec, task: Task | None, reference: Reference) -> NDArray[np.int64]:
+    """(T,) the movable object (scene order) an episode starting at each frame of ``reference`` observes; -1: none.
+
+    The rule of a `LibrarySource` episode: the object of the task's stage at the start frame
+    (the first movable object when the stage's object is not in the scene or there is no task).
+    """
+    movable = scene.movable_objects
+    T = reference.num_frames
+    if not movable:
+        return np.full(T, -1, dtype=np.int64)
+    if task is None or not task.stages:
+        return np.zeros(T, dtype=np.int64)
+    names = [o.name for o in movable]
+    per_stage = np.array([names.index(st.object) if st.object in names else 0 for st in task.stages], dtype=np.int64)
+    return per_stage[np.clip(reference.stage, 0, len(task.stages) - 1)]
+
+
+def object_positions(scene: SceneSpec, reference: Reference) -> FloatArray:
+    """(T, M, 3) the scene's movable objects' positions along ``reference``: its prediction for those it moves, else at rest, m."""
+    T = reference.num_frames
+    positions = np.repeat(_object_poses(scene)[None, :, :3], T, axis=0)
+    for i, o in enumerate(scene.movable_objects):
+        if o.name in reference.object_names:
+            positions[:, i] = reference.object_poses[:, reference.object_names.index(o.name), :3]
+    return positions
+
+
+def _load(clip: str | Path | MotionClip | Reference) -> Reference:
+    if isinstance(clip, Reference):
+        return clip
+    if isinstance(clip, MotionClip):
+        return clip_to_reference(clip)
+    return load_reference(clip)
+
+
+def clip_motions(
+    clips: str | Path | Sequence[str | Path | MotionClip | Reference], *, domain_id: float = 0.0
+) -> list[ExpertMotion]:
+    """Motion clips as AMP expert motions (no object observed), each clip equally likely.
+
+    Args:
+        clips: a folder (its ``*.npz`` files, sorted, as `python -m train fetch-clips` writes
+            them), a clip file, or clip files, loaded clips or references.
+        domain_id: the AMP domain identifier of their frames.
+
+    Raises:
+        ValueError: naming the argument, for no clip (an empty folder).
+        train.motion.InvalidClipError: a clip file that does not fit.
+    """
+    if isinstance(clips, str | Path) and Path(clips).is_dir():
+        folder = Path(clips)
+        items: list[str | Path | MotionClip | Reference] = list(sorted(folder.glob("*.npz")))
+        if not items:
+            raise ValueError(f"clips: no .npz motion clip in {folder}")
+    elif isinstance(clips, str | Path):
+        items = [clips]
+    else:
+        items = list(clips)
+        if not items:
+            raise ValueError("clips: no motion clip given")
+    return [ExpertMotion.without_objects(_load(c), domain_id=domain_id, weight=1.0 / len(items)) for c in items]
 
 
 def _resting_objects_episode(
@@ -310,6 +378,24 @@ class LibrarySource:
         plans = self._eligible[skill]
         return plans[int(rng.integers(len(plans)))]
 
+    def expert_motions(self) -> list[ExpertMotion]:
+        """See `train.env.episodes.ListsMotions`: every plan of the structure, weighted as `sample` draws it.
+
+        The plans waiting in the planner are taken in first. Each plan's objects are at the
+        reference's prediction (the others at rest), observed by its stage (`active_objects`).
+        """
+        if self.planner is not None and self.planner.collect():
+            self._refresh()
+        motions = []
+        for skill in sorted(self._eligible):
+            plans = self._eligible[skill]
+            weight = 1.0 / (len(self._eligible) * len(plans))
+            for entry in plans:
+                reference = entry.reference
+                active = active_objects(entry.scene, self._task(entry), reference)
+                motions.append(ExpertMotion(reference, object_positions(entry.scene, reference), active, self.domain_id, weight))
+        return motions
+
     def episode(self, world: int, rng: np.random.Generator) -> Episode:
         """See `EpisodeSource.episode` (``world`` unused: every world draws from the whole library)."""
         if self.planner is not None and self.planner.collect():
@@ -360,18 +446,16 @@ class ClipSource:
             raise ValueError("clips: ClipSource needs at least one clip")
         self.scene = scene if scene is not None else scene_from_dict({"name": "clips"})
         self.prepared = prepared_scene(self.scene)
-        self.references: list[Reference] = []
-        for c in clips:
-            if isinstance(c, Reference):
-                self.references.append(c)
-            elif isinstance(c, MotionClip):
-                self.references.append(clip_to_reference(c))
-            else:
-                self.references.append(load_reference(c))
+        self.references: list[Reference] = [_load(c) for c in clips]
         self.tracks = [_track(r, self.scene, feedforward) for r in self.references]
         self.random_start = random_start
         self.domain_id = float(domain_id)
         self._kinds = object_kinds(self.scene, None)
+
+    def expert_motions(self) -> list[ExpertMotion]:
+        """See `train.env.episodes.ListsMotions`: every clip, equally likely, no object observed."""
+        n = len(self.references)
+        return [ExpertMotion.without_objects(r, domain_id=self.domain_id, weight=1.0 / n) for r in self.references]
 
     def episode(self, world: int, rng: np.random.Generator) -> Episode:
         """See `EpisodeSource.episode`: a clip uniformly, then its start frame."""
@@ -433,6 +517,11 @@ class WalkToSource:
         """How far the walk's start pelvis is from its goal in x, y, m (1 to 3 by construction)."""
         return float(math.hypot(*(goal[:2] - reference.pelvis_position[0, :2])))
 
+    def expert_motions(self) -> list[ExpertMotion]:
+        """See `train.env.episodes.ListsMotions`: every walk of the pool, equally likely, no object observed."""
+        n = len(self.walks)
+        return [ExpertMotion.without_objects(r, domain_id=self.domain_id, weight=1.0 / n) for r, _ in self.walks]
+
     def episode(self, world: int, rng: np.random.Generator) -> Episode:
         """See `EpisodeSource.episode`: a walk of the pool uniformly, then its start frame."""
         i = int(rng.integers(len(self.walks)))
@@ -448,7 +537,10 @@ __all__ = (
     "ClipSource",
     "LibrarySource",
     "WalkToSource",
+    "active_objects",
+    "clip_motions",
     "library_structures",
     "object_kinds",
+    "object_positions",
     "prepared_scene",
 )
