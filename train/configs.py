@@ -165,6 +165,7 @@ class EnvConfig:
         task: the tracking env's task (`train.env.factory.TASKS`: ``stand``, ``walk-to``, ``locomotion``).
         assist: whether the pelvis assist acts in the tracking env (the curriculum lowers its scale).
         randomization: whether the paper's domain randomization and pushes are on.
+        walk_pool_size: walks planned ahead for ``walk-to`` and ``locomotion`` (`train.env.factory`).
     """
 
     kind: Literal["tracking", "fake"] = "tracking"
@@ -174,6 +175,7 @@ class EnvConfig:
     task: Literal["stand", "walk-to", "locomotion"] = "stand"
     assist: bool = False
     randomization: bool = True
+    walk_pool_size: int = 64
 
 
 @dataclass(frozen=True)
@@ -286,6 +288,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         "amp.replay_size": cfg.amp.replay_size,
         "network.width": cfg.network.width,
         "network.heads": cfg.network.heads,
+        "env.walk_pool_size": cfg.env.walk_pool_size,
     }
     for name, value in positive.items():
         if value <= 0:

@@ -129,6 +129,7 @@ def make_env(cfg: TrainConfig, device: torch.device, seed: int) -> Any:
         assist=cfg.env.assist,
         randomization=cfg.env.randomization,
         device=device,
+        walk_pool_size=cfg.env.walk_pool_size,
     )
 
 

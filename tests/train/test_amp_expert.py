@@ -27,7 +27,6 @@ from oc_drake.state import RobotState
 from tests.train.conftest import REPO
 from tests.train.test_motion import analytic_clip
 from train import configs
-from train.env import factory
 from train.env.amp import (
     AMP_FRAME_SIZE,
     AMP_HISTORY,
@@ -348,10 +347,9 @@ def test_clips_from_a_folder_join_the_expert_windows_at_their_share(tmp_path):
 # The runner on the real tracking env, AMP on
 
 
-def test_two_iterations_of_the_cpu_recipe_with_amp_on_the_tracking_env(tmp_path, monkeypatch):
+def test_two_iterations_of_the_cpu_recipe_with_amp_on_the_tracking_env(tmp_path):
     # the recipe's env as the runner's default factory builds it, with 2 walks planned instead of 64 (about 0.8 s each
     # with the residual feedforward)
-    monkeypatch.setattr(factory, "WALK_POOL_SIZE", 2)
     threads = torch.get_num_threads()
     base = configs.cpu()
     cfg = replace(
@@ -360,7 +358,7 @@ def test_two_iterations_of_the_cpu_recipe_with_amp_on_the_tracking_env(tmp_path,
         rollout=4,
         save_interval=1,
         progress=False,
-        env=replace(base.env, num_envs=3, episode_length=40),
+        env=replace(base.env, num_envs=3, episode_length=40, walk_pool_size=2),
         network=replace(base.network, hidden=(16, 16)),
         amp=replace(base.amp, enabled=True, hidden=(16,), replay_size=200, expert_count=256),
     )
