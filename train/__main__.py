@@ -5,6 +5,8 @@
   its G1 motion clips (`train.data.fetch_clips`).
 - ``plot``: a run's training curves (`train.plots`).
 - ``export``: a training checkpoint as an ONNX policy file (`train.export`).
+- ``play``: a trained policy (checkpoint or ONNX) in the MuJoCo training env, as ``replay.html`` and
+  ``play.json`` (`train.play`; ``python -m train play --help``).
 - ``train``: train CF-Track (`train.train_cli`; its flags are the recipe's fields, ``python -m train train --help``).
 - ``bench``: the training env's steps per second against bare physics (`train.bench`; its flags
   are `train.bench.main` 's: ``python -m train bench --help``).
@@ -62,6 +64,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("train", help="train CF-Track: --config smoke|cpu|paper [--out DIR] [--resume CKPT] [field overrides]")
     sub.add_parser("plot", help="a run's training curves as a PNG: --metrics metrics.jsonl --out curves.png")
     sub.add_parser("export", help="a training checkpoint as an ONNX policy file: --checkpoint CKPT --out policy.onnx")
+    sub.add_parser(
+        "play",
+        help="a trained policy in the MuJoCo training env: --checkpoint CKPT --out DIR [--task T] [--steps N] [--worlds K]",
+    )
 
     refs = sub.add_parser(
         "references",
@@ -165,6 +171,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from train.export import main as export_main
 
         return export_main(argv[1:])
+    if argv[:1] == ["play"]:
+        from train.play import main as play_main
+
+        return play_main(argv[1:])
     if argv[:1] == ["bench"]:
         from train import bench
 
