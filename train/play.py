@@ -30,6 +30,7 @@ import json
 import math
 import os
 import re
+import stat
 import sys
 import warnings
 from collections.abc import Callable, Sequence
@@ -444,31 +445,40 @@ def write_replay(record: PlayRecord, path: Path) -> None:
 
 
 def check_out(out: Path) -> None:
-    """``--out`` must be a new folder (under a writable one) or an empty one.
+    """``--out`` must be a new folder (under a writable one) or an empty one; links are not followed.
 
     Raises:
-        UsageError: for ``--out``: a file, a folder that holds something or cannot be read, or a new folder
-            that cannot be made.
+        UsageError: for ``--out``: a symbolic link, a file, a folder that holds something or that cannot be
+            written, or a new folder that cannot be made.
     """
-    if not out.exists():
-        if out.is_symlink():
-            raise UsageError("--out", f"{str(out)!r} is a broken symbolic link")
-        parent = next(p for p in out.absolute().parents if p.exists())
+    shown = repr(str(out))
+    try:
+        info = os.lstat(out)
+    except FileNotFoundError:
+        info = None
+    except OSError as e:
+        raise UsageError("--out", f"cannot use {shown}: {e.strerror or e}") from None
+    if info is None:
+        parent = next(p for p in out.absolute().parents if os.path.lexists(p))
         if not parent.is_dir():
-            raise UsageError("--out", f"cannot create {str(out)!r}: {str(parent)!r} is not a folder")
+            raise UsageError("--out", f"cannot create {shown}: {str(parent)!r} is not a folder")
         if not os.access(parent, os.W_OK | os.X_OK):
-            raise UsageError("--out", f"cannot create {str(out)!r}: {str(parent)!r} is not writable")
+            raise UsageError("--out", f"cannot create {shown}: {str(parent)!r} is not writable")
         return
-    if not out.is_dir():
-        raise UsageError("--out", f"{str(out)!r} is a file; give a new or empty folder")
+    if stat.S_ISLNK(info.st_mode):
+        raise UsageError("--out", f"{shown} is a symbolic link; give a real folder (links are not followed)")
+    if not stat.S_ISDIR(info.st_mode):
+        raise UsageError("--out", f"{shown} is a file; give a new or empty folder")
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise UsageError("--out", f"{shown} is not writable")
     try:
         entries = sorted(os.listdir(out))
     except OSError as e:
-        raise UsageError("--out", f"cannot read {str(out)!r}: {e.strerror or e}") from None
+        raise UsageError("--out", f"cannot read {shown}: {e.strerror or e}") from None
     if entries:
-        shown = ", ".join(entries[:3]) + (", ..." if len(entries) > 3 else "")
+        shown_entries = ", ".join(entries[:3]) + (", ..." if len(entries) > 3 else "")
         count = f"{len(entries)} {'entry' if len(entries) == 1 else 'entries'}"
-        raise UsageError("--out", f"{str(out)!r} is not empty ({count}: {shown}); give a new or empty folder")
+        raise UsageError("--out", f"{shown} is not empty ({count}: {shown_entries}); give a new or empty folder")
 
 
 def play(

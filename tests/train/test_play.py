@@ -144,6 +144,7 @@ def test_the_checkpoint_stands_through_two_time_outs_and_the_onnx_export_plays_t
 
 def test_the_falls_are_the_envs_terminations(falling, tmp_path, capsys):
     out = tmp_path / "play"
+    out.mkdir()  # an empty folder is fine
     args = ["--checkpoint", str(falling), "--out", str(out), "--steps", "20", "--worlds", "2", "--seed", "3", "--randomization"]
     code, _, err = _play(capsys, *args)
     assert code == 0, err
@@ -188,6 +189,8 @@ def test_the_replayed_trajectory_restarts_where_the_episodes_end(falling):
         (["--out", "{tmp}/full"], "--out", "full"),
         (["--out", "{tmp}/notes.pt"], "--out", "notes.pt"),
         (["--out", "{tmp}/notes.pt/sub"], "--out", "notes.pt"),
+        (["--out", "{tmp}/link"], "--out", "symbolic link"),
+        (["--out", "{tmp}/dangling"], "--out", "symbolic link"),
         (["--steps", "0"], "--steps", "'0'"),
         (["--steps", "ten"], "--steps", "'ten'"),
         (["--worlds", "-2"], "--worlds", "'-2'"),
@@ -203,6 +206,9 @@ def test_a_mistake_is_one_line_naming_the_flag_and_the_value(args, flag, value, 
     torch.save({"format": "oc_drake.train.checkpoint/1", "config": _Touch(tmp_path / "ran")}, tmp_path / "code.pt")
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "replay.html").write_text("")
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "empty")
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere")
     given = {"--checkpoint": str(CHECKPOINT), "--out": str(tmp_path / "new"), "--steps": "2", "--worlds": "2"}
     for i in range(0, len(args), 2):
         given[args[i]] = args[i + 1].format(tmp=tmp_path)
@@ -212,6 +218,7 @@ def test_a_mistake_is_one_line_naming_the_flag_and_the_value(args, flag, value, 
     assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in err, err
     assert flag in lines[0] and value.format(tmp=tmp_path) in lines[0], lines[0]
     assert not (tmp_path / "new").exists()
+    assert not any((tmp_path / "empty").iterdir()) and not (tmp_path / "nowhere").exists()  # no link was followed
     assert not (tmp_path / "ran").exists()  # the pickle that would call a function was refused, not run
 
 
