@@ -33,7 +33,10 @@ class CfGenSystem(LeafSystem):
     monitor's request (> 0.5 requests). ``status`` is the `CfGenStatus` (stage, replans, events).
     ``plan`` is the current `Plan`, held in abstract state:
     the first plan is made by an initialization event, later ones by a 50 Hz unrestricted
-    update, so a new plan reaches the sampler at the next tick (no direct feedthrough).
+    update (no direct feedthrough). Drake runs a time's discrete updates after its unrestricted
+    ones, so a plan made at a tick reaches the systems with discrete updates (the sampler, the
+    monitor, the assisted executor) at that tick and those with unrestricted ones (the policy
+    executor) at the next.
 
     The stage machine (`StageMachine.current_stage`, which `TaskPlanner` extends): when the plan's last frame is reached, the
     first stage that is not complete is planned (a stage whose object is already at its target is

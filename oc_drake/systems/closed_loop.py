@@ -262,7 +262,6 @@ def _build_physical_loop(  # type: ignore[no-untyped-def]
             )
         )
         ex.set_name("cf_track_policy")
-        builder.Connect(sampler.contact_flow_output, ex.contact_flow_input)
         builder.Connect(robot.robot_output, ex.robot_input)
         builder.Connect(objects.objects_output, ex.objects_input)
         builder.Connect(cf.plan_output, ex.plan_input)

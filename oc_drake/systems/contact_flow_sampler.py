@@ -19,6 +19,17 @@ def control_tick(time_s: float) -> int:
     return int(round(time_s / CONTROL_PERIOD_S))
 
 
+def plan_flow(plan: Plan, robot: RobotSnapshot, tick: int) -> np.ndarray:
+    """(539,) the contact flow of ``plan``'s frame for ``tick`` in the torso-yaw frame of ``robot``.
+
+    `sample_flow_vector` of the plan's frame ``tick - plan.start_tick`` (held at both ends) at the
+    torso pose of ``robot.bodies``: what the sampler stores at a tick and what the policy executor
+    observes at it.
+    """
+    p_WT, R_WT = robot.bodies.torso
+    return sample_flow_vector(plan.targets, plan.frame(tick), p_WT, R_WT)
+
+
 class ContactFlowSampler(LeafSystem):
     """Samples the current plan at the 11 contact-flow offsets, in the current torso-yaw frame.
 
@@ -36,6 +47,14 @@ class ContactFlowSampler(LeafSystem):
     `sample_flow_vector` for the frame ``tick - plan.start_tick`` and stores it in its discrete
     state; ``contact_flow`` (539) is that state: a zero-order hold with no direct feedthrough.
     Before the first update the flow is all zeros.
+
+    Drake runs the discrete updates of a time after its unrestricted ones (the plant's step,
+    CF-Gen's, the policy and the kinematic executors'), from what those wrote: at tick k the
+    sampler reads the plan CF-Gen holds after the tick and (in the physical loops) the robot one
+    plant step (5 ms) after it, and the output holds that flow until tick k + 1; a system reading
+    it at tick k gets tick k - 1's.
+    The log records this output. The policy executor does not read it: it samples the plan itself
+    in its update (`plan_flow`), at the state of its own tick, as the training env does.
     """
 
     def __init__(self) -> None:
@@ -50,7 +69,6 @@ class ContactFlowSampler(LeafSystem):
     def _Update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         plan = expect(self.plan_input.Eval(context), Plan, "plan")
         robot = expect(self.robot_input.Eval(context), RobotSnapshot, "robot")
-        p_WT, R_WT = robot.bodies.torso
-        flow = sample_flow_vector(plan.targets, plan.frame(control_tick(context.get_time())), p_WT, R_WT)
+        flow = plan_flow(plan, robot, control_tick(context.get_time()))
         discrete_state.get_mutable_vector(self._flow).SetFromVector(flow)
         return EventStatus.Succeeded()

@@ -6,11 +6,10 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, Context, DiscreteValues, EventStatus, LeafSystem
+from pydrake.systems.framework import BasicVector, Context, EventStatus, LeafSystem, State
 
 from oc_drake.actions import active_object_pose, joint_targets
 from oc_drake.assist import AssistedController
-from oc_drake.contact_flow import FLOW_SIZE
 from oc_drake.errors import InvalidPolicyError
 from oc_drake.models import g1
 from oc_drake.observation import (
@@ -26,7 +25,7 @@ from oc_drake.plan import Plan
 from oc_drake.policy.metadata import check_matches, executor_metadata
 from oc_drake.policy.onnx_policy import OnnxPolicy, load_policy
 from oc_drake.state import ObjectStates, RobotSnapshot
-from oc_drake.systems.contact_flow_sampler import control_tick
+from oc_drake.systems.contact_flow_sampler import control_tick, plan_flow
 from oc_drake.systems.profiling import timed_callback
 from oc_drake.systems.values import expect
 from oc_drake.timing import CONTROL_PERIOD_S
@@ -54,7 +53,6 @@ class PolicyExecutor(LeafSystem):
 
         name: PolicyExecutor
         input_ports:
-        - contact_flow
         - robot
         - objects
         - plan
@@ -62,14 +60,27 @@ class PolicyExecutor(LeafSystem):
         - desired_state
         - action
 
-    Discrete state: the history (5 x 138, newest first), the last action (29), the PD desired
-    state (58: the action's joint targets, then zero velocities) and a flag set at the first
-    update, which fills the history with its first frame. ``desired_state`` and ``action`` are
-    state outputs (held between ticks, no direct feedthrough).
+    At each tick k the observation is the training env's at tick k: the contact flow of the
+    plan's frame for tick k in the torso-yaw frame of ``robot`` at the tick
+    (`oc_drake.systems.contact_flow_sampler.plan_flow`, the sampler's core, called here), then the
+    history with the frame of ``robot``, ``objects`` and the last action pushed in; `observation`
+    returns it. The tick's update is a periodic unrestricted update (t = 0, 0.02, ...): Drake runs
+    the unrestricted updates of a time (this one, CF-Gen's and the plant's step) together from
+    the state at that time, then the discrete ones from what they wrote. So the executor reads the
+    robot and the objects at the tick, before the plant's step, and the plan CF-Gen held before
+    the tick (the env's observation: the state at tick k, the reference of the episode); a
+    discrete update there would read the plant one step (5 ms) later, and the sampler's state
+    would still hold tick k - 1's flow. The plant's step at the tick applies the previous desired
+    state, as the env's first physics step after a tick does.
+
+    Discrete state (written by that update): the history (5 x 138, newest first), the last action
+    (29), the PD desired state (58: the action's joint targets, then zero velocities) and a flag
+    set at the first update, which fills the history with its first frame. ``desired_state`` and
+    ``action`` are state outputs (held between ticks, no direct feedthrough).
 
     The action mode is the policy file's (`oc_drake.actions.joint_targets`):
 
-    - ``absolute``: the targets are the nominal pose plus the scaled action; ``plan`` is not read.
+    - ``absolute``: the targets are the nominal pose plus the scaled action.
     - ``residual``: at each tick, with ``k`` the frame of the tick in the plan (``plan``, CF-Gen's
       `Plan`), the observation gains `oc_drake.observation.residual_extras` of the reference at
       ``k`` and the targets are the reference's joints at ``k`` plus the static feedforward
@@ -108,7 +119,6 @@ class PolicyExecutor(LeafSystem):
         self._controller = AssistedController(dict(masses or {}), dict(frictions or {}))
         self._half = {k: np.asarray(v, dtype=float) for k, v in half_extents.items()}
         self._active = active_object
-        self.contact_flow_input = self.DeclareVectorInputPort("contact_flow", FLOW_SIZE)
         self.robot_input = self.DeclareAbstractInputPort("robot", AbstractValue.Make(None))
         self.objects_input = self.DeclareAbstractInputPort("objects", AbstractValue.Make(None))
         self.plan_input = self.DeclareAbstractInputPort("plan", AbstractValue.Make(None))
@@ -117,7 +127,7 @@ class PolicyExecutor(LeafSystem):
         nominal = np.concatenate([g1.NOMINAL_POSES[g1.DEFAULT_POSE], np.zeros(g1.NUM_JOINTS)])
         self._desired = self.DeclareDiscreteState(BasicVector(nominal))
         self._started = self.DeclareDiscreteState(1)
-        self.DeclarePeriodicDiscreteUpdateEvent(CONTROL_PERIOD_S, 0.0, self._Update)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(CONTROL_PERIOD_S, 0.0, self._Update)
         self.desired_state_output = self.DeclareStateOutputPort("desired_state", self._desired)
         self.action_output = self.DeclareStateOutputPort("action", self._action)
 
@@ -125,23 +135,34 @@ class PolicyExecutor(LeafSystem):
         """(5, 138) the observation history in ``context`` (newest first)."""
         return context.get_discrete_state(self._history).value().reshape(HISTORY, FRAME_OBS_SIZE).copy()
 
-    @timed_callback
-    def _Update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
+    def observation(self, context: Context) -> np.ndarray:
+        """(1229,) or, residual, (1548,) the observation the update at ``context``'s time gives the policy, float64."""
+        return self._observe(context)[0]
+
+    def _observe(self, context: Context) -> tuple[np.ndarray, np.ndarray, Plan, int]:
+        """The observation, the new history (5, 138), the plan and the plan's frame of the tick."""
         robot = expect(self.robot_input.Eval(context), RobotSnapshot, "robot")
         objects = expect(self.objects_input.Eval(context), ObjectStates, "objects")
-        flow = self.contact_flow_input.Eval(context)
+        plan = expect(self.plan_input.Eval(context), Plan, "plan")
+        tick = control_tick(context.get_time())
         last = context.get_discrete_state(self._action).value()
         frame = frame_observation(robot.state, robot.bodies, active_object_pose(objects, self._active, self._half), last)
         if context.get_discrete_state(self._started).value()[0] < 0.5:
             history = initial_history(frame)
         else:
             history = push_history(self.history(context), frame)
-        obs = policy_observation(flow, history)
+        obs = policy_observation(plan_flow(plan, robot, tick), history)
+        k = plan.frame(tick)
         if self.action_mode == "residual":
-            plan = expect(self.plan_input.Eval(context), Plan, "plan")
+            obs = np.concatenate([obs, residual_extras(plan.reference.joint_positions, k)])
+        return obs, history, plan, k
+
+    @timed_callback
+    def _Update(self, context: Context, state: State) -> EventStatus:
+        obs, history, plan, k = self._observe(context)
+        action = self._policy(obs)
+        if self.action_mode == "residual":
             reference = plan.reference
-            k = plan.frame(control_tick(context.get_time()))
-            action = self._policy(np.concatenate([obs, residual_extras(reference.joint_positions, k)]))
             targets = joint_targets(
                 action,
                 "residual",
@@ -149,10 +170,10 @@ class PolicyExecutor(LeafSystem):
                 feedforward=self._controller(reference, k).feedforward,
             )
         else:
-            action = self._policy(obs)
             targets = joint_targets(action, "absolute")
-        discrete_state.get_mutable_vector(self._history).SetFromVector(history.ravel())
-        discrete_state.get_mutable_vector(self._action).SetFromVector(action)
-        discrete_state.get_mutable_vector(self._desired).SetFromVector(np.concatenate([targets, np.zeros(g1.NUM_JOINTS)]))
-        discrete_state.get_mutable_vector(self._started).SetFromVector([1.0])
+        discrete = state.get_mutable_discrete_state()
+        discrete.get_mutable_vector(self._history).SetFromVector(history.ravel())
+        discrete.get_mutable_vector(self._action).SetFromVector(action)
+        discrete.get_mutable_vector(self._desired).SetFromVector(np.concatenate([targets, np.zeros(g1.NUM_JOINTS)]))
+        discrete.get_mutable_vector(self._started).SetFromVector([1.0])
         return EventStatus.Succeeded()

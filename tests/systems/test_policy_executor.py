@@ -15,6 +15,14 @@ from oc_drake.systems.closed_loop import build_policy_loop
 from oc_drake.tasks.stages import single_skill_task
 
 
+def _updated(ex, context):
+    """The discrete values the executor's tick update (an unrestricted update) writes from ``context``, in a copy."""
+    scratch = ex.CreateDefaultContext()
+    scratch.SetTimeStateAndParametersFrom(context)
+    ex._Update(context, scratch.get_mutable_state())
+    return scratch.get_discrete_state()
+
+
 @pytest.fixture(scope="module")
 def loop(tmp_path_factory):
     checkpoint = random_checkpoint(tmp_path_factory.mktemp("policy") / "random.onnx")
@@ -29,7 +37,7 @@ def test_port_sizes(loop):
     # Names, order, feedthrough, hold and reset: tests/systems/test_conformance.py.
     built, _, _ = loop
     ex = built.executor
-    assert ex.desired_state_output.size() == 58 and ex.action_output.size() == 29 and ex.contact_flow_input.size() == 539
+    assert ex.desired_state_output.size() == 58 and ex.action_output.size() == 29
     assert ex.action_mode == "absolute"
     assert built.assist is None  # assist_scale 0: nothing added
     assert not any(type(s).__name__ == "PelvisAssist" for s in built.diagram.GetSystems())
@@ -92,8 +100,7 @@ def test_the_update_is_the_action_mapping_and_the_observation_core(loop):
     simulator.AdvanceTo(simulator.get_context().get_time() + 0.1)  # past the first tick, wherever the earlier tests left it
     ex = built.executor
     context = ex.GetMyContextFromRoot(simulator.get_context())
-    updated = context.get_discrete_state().Clone()
-    ex._Update(context, updated)
+    updated = _updated(ex, context)
     robot = ex.robot_input.Eval(context)
     obj = active_object_pose(ex.objects_input.Eval(context), ex._active, ex._half)
     assert float(obj.present) == 1.0  # the carried box is in the observation: its path is compared too
@@ -106,6 +113,21 @@ def test_the_update_is_the_action_mapping_and_the_observation_core(loop):
     desired = updated.get_vector(int(ex._desired)).value()
     np.testing.assert_array_equal(desired[:29], joint_targets(action, "absolute"))
     np.testing.assert_array_equal(desired[29:], np.zeros(29))
+    # The flow is the plan's at the tick, in the torso-yaw frame of the robot now: the torso's target
+    # 0 and 50 ticks ahead, by hand (the heading from atan2, the target moved to the torso and turned back).
+    plan = ex.plan_input.Eval(context)
+    p_T, R_T = robot.bodies.torso
+    yaw = np.arctan2(R_T[1, 0], R_T[0, 0])
+    c, s = np.cos(yaw), np.sin(yaw)
+    to_yaw = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+    k = plan.frame(round(context.get_time() / 0.02))
+    last = plan.reference.num_frames - 1
+    assert 0 <= k < last - 50  # the plan runs on past the last offset: no clamping at either end
+    flow = ex.observation(context)[:539].reshape(11, 49)
+    for row, ahead in ((0, 0), (10, 50)):
+        expected = to_yaw @ (plan.reference.body_positions[k + ahead, 0] - p_T)
+        np.testing.assert_allclose(flow[row, :3], expected, rtol=0, atol=1e-12)
+    assert np.abs(flow[10, :3] - flow[0, :3]).max() > 1e-3  # the plan moves the torso: the offsets are told apart
 
 
 # ---- residual actions ------------------------------------------------------------------------------
@@ -192,8 +214,7 @@ def test_a_residual_policy_tracks_the_frame_of_the_tick_with_the_envs_feedforwar
         root = simulator.get_context().Clone()
         root.SetTime((plan.start_tick + frame) * 0.02)
         ctx = ex.GetMyContextFromRoot(root)
-        updated = ctx.get_discrete_state().Clone()
-        ex._Update(ctx, updated)
+        updated = _updated(ex, ctx)
         action = updated.get_vector(int(ex._action)).value()
         ahead = ref.joint_positions[min(frame + AHEAD, last)]  # held at the reference's end, as the flow is
         np.testing.assert_allclose(action, ahead - nominal, rtol=0, atol=1e-6)  # float32 inside the graph

@@ -1,8 +1,8 @@
 """The training env against the Drake diagram: the same state gives the same observation, the same action the same PD
 targets, and a new action first moves a joint at the same physics step in both.
 
-The Drake side is the real policy loop (`build_policy_loop`): CF-Gen's plan, the contact-flow sampler and the
-`PolicyExecutor` with a policy file. The env gets the same plan (its reference), tick, robot state and box pose.
+The Drake side is the real policy loop (`build_policy_loop`): CF-Gen's plan and the `PolicyExecutor` (which samples
+the contact flow itself) with a policy file. The env gets the same plan (its reference), tick, robot state and box pose.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from oc_drake.adapters import DrakeRobotAdapter
 from oc_drake.contact_flow import FLOW_SIZE
 from oc_drake.models import g1
 from oc_drake.models.mujoco_builder import build_mujoco_model
-from oc_drake.observation import ObservationSpec
+from oc_drake.observation import FRAME_OBS_SIZE, ObservationSpec
 from oc_drake.planning.scenarios import random_scenario
 from oc_drake.policy.metadata import executor_metadata
 from oc_drake.policy.model import random_checkpoint
@@ -90,27 +90,25 @@ def _random_state(rng: np.random.Generator) -> tuple[RobotState, np.ndarray]:
 
 
 def _drake_tick(built, simulator, state: RobotState, box: np.ndarray, tick: int):
-    """Place the state in the diagram at ``tick`` and run the sampler's and the executor's updates of that tick.
-
-    The sampler's flow is written into its state first, so the executor's input is the flow of this
-    tick's state (in a running loop it is the previous tick's: see the last test).
-    """
+    """Place the state in the diagram at ``tick``; the executor's observation and its update at that tick."""
     root = simulator.get_mutable_context()
     plant = built.scene.plant
     plant_context = plant.GetMyMutableContextFromRoot(root)
     DrakeRobotAdapter(plant, built.scene.robot).set_state(plant_context, state)
     plant.SetFreeBodyPose(plant_context, built.scene.objects["box"], RigidTransform(Quaternion(box[3:]), box[:3]))
     root.SetTime(tick * CONTROL_PERIOD_S)
-    sampler_context = built.sampler.GetMyMutableContextFromRoot(root)
-    sampler_context.SetDiscreteState(built.sampler.EvalUniquePeriodicDiscreteUpdate(sampler_context))
     ex = built.executor
     ex_context = ex.GetMyMutableContextFromRoot(root)
-    update = ex.EvalUniquePeriodicDiscreteUpdate(ex_context)
-    flow = ex.contact_flow_input.Eval(ex_context).copy()
+    observation = ex.observation(ex_context)
+    updated = ex.CreateDefaultContext()
+    updated.SetTimeStateAndParametersFrom(ex_context)
+    ex._Update(ex_context, updated.get_mutable_state())  # the tick's (unrestricted) update, into a copy
+    update = updated.get_discrete_state()
     history = update.get_vector(int(ex._history)).value().copy()
+    np.testing.assert_array_equal(observation[FLOW_SIZE:], history)  # the update stores the history it observed
     action = update.get_vector(int(ex._action)).value().copy()
     desired = update.get_vector(int(ex._desired)).value().copy()
-    return flow, history, action, desired, update
+    return observation[:FLOW_SIZE], history, action, desired
 
 
 def _env_at(mscene, scene, plan, state, box, tick, record=None):
@@ -147,7 +145,7 @@ def test_the_same_state_gives_the_same_policy_observation(loop, mscene, scenario
     state, box = _random_state(np.random.default_rng(seed))
     plan = _plan(built, simulator)
     assert plan.frame(tick) < plan.reference.num_frames - 60  # a real look-ahead, not the held last frame
-    flow, history, _, _, _ = _drake_tick(built, simulator, state, box, tick)
+    flow, history, _, _ = _drake_tick(built, simulator, state, box, tick)
     env = _env_at(mscene, scenario[0], plan, state, box, tick)
     observed = env.observation_arrays()["policy"][0]
     spec = ObservationSpec()
@@ -167,7 +165,7 @@ def test_the_same_action_gives_the_same_pd_targets_and_torques(loop, mscene, sce
     built, simulator = loop
     state, box = _random_state(np.random.default_rng(2))
     plan = _plan(built, simulator)
-    _, _, action, desired, _ = _drake_tick(built, simulator, state, box, 50)
+    _, _, action, desired = _drake_tick(built, simulator, state, box, 50)
     assert np.abs(action).max() > 0.05  # the random policy's action, not zeros
     steps: list = []
     env = _env_at(mscene, scenario[0], plan, state, box, 50, record=steps)
@@ -205,24 +203,28 @@ STEP_ACTION[JOINT] = 1.0
 class _StepSession:
     """An ONNX Runtime session stand-in: zeros until call ``STEP_TICK`` (the tick's update), then `STEP_ACTION`.
 
-    It keeps the contact flow of every observation it is given.
+    It keeps every observation it is given (float32, as the policy gets it).
     """
 
     def __init__(self, step: bool) -> None:
         self.step = step
         self.calls = 0
-        self.flows: list[np.ndarray] = []
+        self.observations: list[np.ndarray] = []
 
     def run(self, names, feeds):
         (x,) = feeds.values()
-        self.flows.append(np.asarray(x[0, :FLOW_SIZE], dtype=np.float64))
+        self.observations.append(np.asarray(x[0], dtype=np.float64))
         out = STEP_ACTION if self.step and self.calls >= STEP_TICK else np.zeros(g1.NUM_JOINTS)
         self.calls += 1
         return [out[None].astype(np.float32)]
 
 
 def _drake_joint_trace(scenario, step: bool, ticks: int):
-    """The joint's position after every physics step of the policy loop (``ticks`` control ticks), and the session."""
+    """The joint's position after every physics step of the policy loop (``ticks`` control ticks), and the session.
+
+    Also what the executor's update at each tick k reads: the robot state, the box pose (7) and the
+    plan, at t = k * 0.02 before that tick's updates.
+    """
     scene, goal = scenario
     session = _StepSession(step)
     policy = OnnxPolicy(session=session, metadata=executor_metadata(), path=Path("step-policy.onnx"))
@@ -233,15 +235,21 @@ def _drake_joint_trace(scenario, step: bool, ticks: int):
     built.scene.set_initial_state(plant.GetMyMutableContextFromRoot(root))
     simulator.Initialize()
     adapter = DrakeRobotAdapter(plant, built.scene.robot)
-    trace, flows_after_tick = [], []
+
+    def at_tick():
+        plant_context = plant.GetMyContextFromRoot(root)
+        X = plant.GetFreeBodyPose(plant_context, built.scene.objects["box"])
+        box = np.concatenate([X.translation(), X.rotation().ToQuaternion().wxyz()])
+        return adapter.robot_state(plant_context), box, _plan(built, simulator)
+
+    trace, inputs = [], [at_tick()]
     steps_per_tick = round(CONTROL_PERIOD_S / PHYSICS_TIME_STEP_S)
     for i in range(1, ticks * steps_per_tick + 1):
         simulator.AdvanceTo(round(i * PHYSICS_TIME_STEP_S, 9))  # the state reached by the plant step that left (i - 1) h
         trace.append(adapter.robot_state(plant.GetMyContextFromRoot(root)).joint_positions[JOINT])
-        if i % steps_per_tick == 1:  # just past tick (i - 1) / 4: the sampler's state holds that tick's flow
-            sampler_context = built.sampler.GetMyContextFromRoot(root)
-            flows_after_tick.append(sampler_context.get_discrete_state(0).value().copy())
-    return np.array(trace), session, flows_after_tick, built
+        if i % steps_per_tick == 0:  # at tick i / 4, before its updates (Drake runs them as the next step starts)
+            inputs.append(at_tick())
+    return np.array(trace), session, inputs[:ticks]
 
 
 class _RecordingBackend(CpuBackend):
@@ -278,8 +286,8 @@ def _first_moved_s(held: np.ndarray, stepped: np.ndarray) -> float:
 def test_a_new_action_first_moves_the_joint_one_physics_step_after_the_tick_in_drake_and_in_the_env(scenario, mscene):
     ticks = STEP_TICK + 3
     tick_s = STEP_TICK * CONTROL_PERIOD_S
-    held, _, _, _ = _drake_joint_trace(scenario, False, ticks)
-    stepped, session, _, _ = _drake_joint_trace(scenario, True, ticks)
+    held, _, _ = _drake_joint_trace(scenario, False, ticks)
+    stepped, session, _ = _drake_joint_trace(scenario, True, ticks)
     assert session.calls >= ticks
     drake_s = _first_moved_s(held, stepped)
     # Drake: the plant step that leaves the tick still sees the old desired state (the executor's
@@ -297,15 +305,26 @@ def test_a_new_action_first_moves_the_joint_one_physics_step_after_the_tick_in_d
     assert plain_s == pytest.approx(drake_s - PHYSICS_TIME_STEP_S)
 
 
-def test_drake_feeds_the_policy_the_previous_ticks_contact_flow(scenario):
-    # A known difference, pinned: in the diagram the sampler and the executor update at the same
-    # tick from the state before it, so the executor's flow input at tick k is the flow the sampler
-    # computed at tick k - 1 (the reference frame k - 1 in the torso frame of tick k - 1), and zeros
-    # at tick 0. The env (as the paper) observes frame k in the torso frame of tick k.
-    ticks = 6
-    _, session, flows_after_tick, built = _drake_joint_trace(scenario, False, ticks)
-    np.testing.assert_array_equal(session.flows[0], np.zeros(FLOW_SIZE, dtype=np.float32).astype(np.float64))
-    for k in range(1, ticks):
-        np.testing.assert_allclose(session.flows[k], flows_after_tick[k - 1], rtol=0, atol=1e-6)  # float32 observation
-        # what the env would observe at tick k (the sampler's flow of tick k) is not what the executor got
-        assert np.abs(flows_after_tick[k] - session.flows[k]).max() > 5e-3  # measured 8.7 to 8.9 mm (1.0 at tick 1: zeros)
+def test_drake_feeds_the_policy_the_contact_flow_of_its_own_tick_as_the_env_does(scenario, mscene):
+    # At tick k the executor's update and the env observe the reference frame k in the torso-yaw
+    # frame of the state at tick k (the paper's observation), from tick 0 on. Measured: 3e-8 (the
+    # policy's float32 input). The flow of tick k - 1 is 8.7 mm off or more (below); the state one
+    # plant step after the tick (what a discrete update of the executor reads) 0.2 to 0.7 mm.
+    ticks = 7
+    _, session, inputs = _drake_joint_trace(scenario, False, ticks)
+    assert session.calls == ticks  # one policy call per tick, the first at tick 0
+    frame = slice(FLOW_SIZE, FLOW_SIZE + FRAME_OBS_SIZE)
+    flows = []
+    for k in (0, 1, 2, 3, 6):
+        state, box, plan = inputs[k]
+        observed = _env_at(mscene, scenario[0], plan, state, box, k).observation_arrays()["policy"][0]
+        drake = session.observations[k]
+        np.testing.assert_allclose(drake[:FLOW_SIZE], observed[:FLOW_SIZE], rtol=0, atol=1e-6)  # float32 observation
+        # the newest history frame too: the same state at the same tick (the last action is zero in both)
+        np.testing.assert_allclose(drake[frame], observed[frame], rtol=0, atol=1e-6)
+        flows.append(observed[:FLOW_SIZE])
+    # A flow one tick late is far outside the tolerance: tick 0 is a real flow (not the zeros of an
+    # empty hold), and consecutive ticks' flows differ (measured 1.0, a contact flag, then 8.7 mm).
+    assert np.abs(flows[0]).max() > 0.1
+    steps = [np.abs(b - a).max() for a, b in zip(flows[:3], flows[1:4], strict=True)]
+    assert min(steps) > 1e-3, steps
