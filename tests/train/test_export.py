@@ -52,6 +52,33 @@ def checkpoint(tmp_path_factory) -> Path:
     return last
 
 
+@pytest.fixture(scope="module")
+def tracking_checkpoint(tmp_path_factory) -> Path:
+    """``model_2.pt`` of 2 iterations of the cpu recipe on the MuJoCo tracking env (stand, 4 worlds, small networks).
+
+    Its observation normalizer saw real observations, so its actions stay bounded in the Drake diagram (a fake-env
+    checkpoint's normalizer divides most inputs by its epsilon there).
+    """
+    base = configs.cpu()
+    cfg = replace(
+        base,
+        max_iterations=2,
+        rollout=8,
+        save_interval=1,
+        progress=False,
+        env=replace(base.env, task="stand", num_envs=4, episode_length=50),
+        network=replace(base.network, hidden=(16, 16)),
+    )
+    out = tmp_path_factory.mktemp("tracking-run")
+    threads = torch.get_num_threads()
+    try:
+        last = Runner(cfg, out_dir=out).train()
+    finally:
+        torch.set_num_threads(threads)
+    assert last == out / "model_2.pt"
+    return last
+
+
 def _torch_actor(path: Path) -> torch.nn.Module:
     """The checkpoint's mean-action module, rebuilt here from its config and weights."""
     state = torch.load(path, map_location="cpu", weights_only=True)
@@ -84,15 +111,15 @@ def test_the_export_matches_torch_and_carries_the_configs_metadata(checkpoint, t
     np.testing.assert_allclose(policy(obs[7]), expected[7], rtol=0, atol=1e-5)  # one observation, no batch axis
 
 
-def test_the_exported_policy_runs_a_stand_with_the_policy_executor(checkpoint, tmp_path):
+def test_the_exported_policy_runs_a_stand_with_the_policy_executor(tracking_checkpoint, tmp_path):
     out = tmp_path / "policy.onnx"
-    assert main(["--checkpoint", str(checkpoint), "--out", str(out)]) == 0
+    assert main(["--checkpoint", str(tracking_checkpoint), "--out", str(out)]) == 0
     run = tmp_path / "run"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     command = [sys.executable, "-m", "oc_drake.cli", "run", "--task", "stand", "--executor", "policy"]
     command += ["--checkpoint", str(out), "--seed", "0", "--duration", "2", "--out", str(run), "--no-progress"]
     done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
-    assert done.returncode in (0, 1), done.stderr  # success or not: a 1-iteration actor ran, nothing failed
+    assert done.returncode in (0, 1), done.stderr  # success or not: a 2-iteration actor ran, nothing failed
     summary = json.loads((run / "summary.json").read_text())
     assert summary["executor"] == "policy" and summary["sim_time_s"] == pytest.approx(2.0)
     assert done.stdout.startswith(("succeeded: stand", "FAILED: stand"))
