@@ -1,56 +1,67 @@
 """The MCAP format of a run: `RunLogWriter` writes one, `read_run_log` reads it back into arrays.
 
-Every message is JSON (message encoding ``json``) with a JSON schema (schema encoding
-``jsonschema``), so Foxglove shows the topics without plugins. Log and publish times are
-integer nanoseconds of simulation time (``round(t * 1e9)``). The topics:
+Every message is protobuf (message encoding ``protobuf``); each channel's schema is a serialized
+``FileDescriptorSet`` (schema encoding ``protobuf``) holding every ``.proto`` file its message type
+needs, so any MCAP reader, Foxglove included, decodes the file with the descriptors it carries
+(`oc_drake.proto.run_log` lists the messages). Chunks are zstd-compressed, about `CHUNK_SIZE`
+bytes of messages each. Log and publish times, and every message's ``timestamp``, are integer
+nanoseconds of simulation time (``round(t * 1e9)``). The topics:
 
-- ``/robot/state``: ``time`` (s), ``base_position`` (3), ``base_quaternion`` (4, w x y z),
-  ``base_linear_velocity`` (3), ``base_angular_velocity`` (3), ``joint_positions`` (29) and
-  ``joint_velocities`` (29), in `g1.JOINT_NAMES` order (listed in the schema's description).
-- ``/objects``: ``names`` and ``poses`` (M, 7): position then quaternion (w x y z).
-- ``/contact_flow``: ``values`` (539), the policy's contact-flow input.
-- ``/action``: ``values`` (29), the joint targets.
-- ``/monitor/deviation``: ``deviation`` (m) and ``replan_request`` (bool).
-- ``/events``: ``tick`` and ``text`` (a plan, a stage change, a replan, a failure).
+- ``/robot/state``: ``oc_drake.RobotState``: ``base_position`` (3, m), ``base_quaternion`` (4, w x y z),
+  ``base_linear_velocity`` (3, m/s), ``base_angular_velocity`` (3, rad/s), ``joint_positions`` (29, rad)
+  and ``joint_velocities`` (29, rad/s), in `g1.JOINT_NAMES` order; float64.
 - ``/tf``: ``foxglove.FrameTransforms``: the world poses of the pelvis and `g1.TRACKED_BODIES`
-  (one message per `RunLogWriter.write_robot`) and of every object (one per
-  `RunLogWriter.write_objects`), parent frame ``world``, for Foxglove's 3D panel.
+  (one message per `RunLogWriter.write_robot`), parent frame ``world``, for Foxglove's 3D panel.
+- ``/objects``: ``foxglove.FrameTransforms``: one transform per object, in scene order, its child
+  frame the object's name (an empty message when the scene has no objects).
+- ``/contact_flow``: ``oc_drake.ContactFlow``: ``values`` (539), the policy's contact-flow input,
+  in float32: the precision the policy reads it in (`oc_drake.policy` feeds the network float32).
+- ``/action``: ``oc_drake.Action``: ``values`` (29, rad), the joint targets; float64.
+- ``/monitor/deviation``: ``oc_drake.MonitorDeviation``: ``deviation`` (m) and ``replan_request``.
+- ``/events``: ``foxglove.Log`` (level INFO, name ``oc_drake``): a plan, a stage change, a replan, a
+  failure; its ``timestamp`` is the event's control tick (tick x 20 ms), its log time the publish
+  that wrote it.
 
-Floats are written with Python's shortest round-trip ``repr``, so they read back bit-exact;
-a non-finite value is written as ``null`` (strict JSON has no NaN) and reads back as NaN.
+A metadata record ``oc_drake.run_log`` names the joint order, the tracked bodies and the flow's
+layout. Every float64 reads back bit-exact, NaN and infinities included; the flow reads back as
+the float32 it was written as.
 
 The readers go through the file from its start, so a log that ends early (its run killed before
-`RunLogWriter.close`, a copy cut short) still reads: up to the last complete chunk before the cut
-(the writer keeps about 1 MB of messages in memory before it writes them as one chunk), with
-``truncated`` set on the `RunLog` and a `TruncatedLogWarning`. A file that does not start as an
-MCAP file, or one damaged before its end, raises `InvalidRunLogError`.
+`RunLogWriter.close`, a copy cut short) still reads: up to the last complete chunk before the cut,
+with ``truncated`` set on the `RunLog` and a `TruncatedLogWarning`. A file that does not start as an
+MCAP file, one damaged before its end, or one whose topics do not carry this format's schemas
+(such as a log of the earlier JSON format) raises `InvalidRunLogError`.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import struct
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from types import TracebackType
 from typing import IO, Any
 
 import numpy as np
 import zstandard
+from google.protobuf.message import DecodeError
 from mcap.exceptions import McapError
-from mcap.records import Channel, Message
-from mcap.stream_reader import StreamReader
-from mcap.writer import Writer
+from mcap.reader import NonSeekingReader
+from mcap.records import Channel, Schema
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.decoder import DecoderFactory
 from numpy.typing import ArrayLike, NDArray
 
-from oc_drake.contact_flow import FLOW_SIZE
+from oc_drake.contact_flow import FLOW_SIZE, FRAME_LAYOUT, OFFSETS
 from oc_drake.errors import OcDrakeError
 from oc_drake.models import g1
+from oc_drake.proto import run_log as schemas
+from oc_drake.proto import wire
 from oc_drake.spatial import rotation_to_quat
 from oc_drake.state import ObjectStates, RobotSnapshot
+from oc_drake.timing import CONTROL_PERIOD_S
 
 FloatArray = NDArray[np.float64]
 
@@ -62,145 +73,33 @@ DEVIATION_TOPIC = "/monitor/deviation"
 EVENTS_TOPIC = "/events"
 TF_TOPIC = "/tf"
 WORLD_FRAME = "world"
-"""The parent frame of every ``/tf`` transform."""
+"""The parent frame of every ``/tf`` and ``/objects`` transform."""
+EVENT_SOURCE = "oc_drake"
+"""The ``name`` of every ``/events`` log message."""
 
-_NUMBER = {"type": ["number", "null"]}
-_ENCODE = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
-"""A message as compact strict JSON (floats in Python's shortest round-trip ``repr``)."""
-
-
-def _array(size: int | None, description: str) -> dict[str, Any]:
-    schema: dict[str, Any] = {"type": "array", "items": _NUMBER, "description": description}
-    if size is not None:
-        schema.update(minItems=size, maxItems=size)
-    return schema
-
-
-def _object(title: str, description: str, properties: dict[str, Any]) -> dict[str, Any]:
-    return {
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "title": title,
-        "description": description,
-        "type": "object",
-        "properties": properties,
-        "required": list(properties),
-    }
-
-
-_JOINTS = ", ".join(g1.JOINT_NAMES)
-
-_ROBOT_SCHEMA = _object(
-    "oc_drake.RobotState",
-    f"The G1's floating-base state. Joint arrays are in this order: {_JOINTS}.",
-    {
-        "time": {"type": "number", "description": "simulation time, s"},
-        "base_position": _array(3, "pelvis origin in the world, m"),
-        "base_quaternion": _array(4, "pelvis orientation (w, x, y, z)"),
-        "base_linear_velocity": _array(3, "pelvis origin velocity, world frame, m/s"),
-        "base_angular_velocity": _array(3, "pelvis angular velocity, world frame, rad/s"),
-        "joint_positions": _array(g1.NUM_JOINTS, f"joint positions, rad, in order: {_JOINTS}"),
-        "joint_velocities": _array(g1.NUM_JOINTS, f"joint velocities, rad/s, in order: {_JOINTS}"),
-    },
-)
-_OBJECTS_SCHEMA = _object(
-    "oc_drake.ObjectStates",
-    "Poses of the scene's movable objects.",
-    {
-        "names": {"type": "array", "items": {"type": "string"}, "description": "object names, in scene order"},
-        "poses": {
-            "type": "array",
-            "items": _array(7, "position (m) then quaternion (w, x, y, z), world frame"),
-            "description": "one pose per name",
-        },
-    },
-)
-_FLOW_SCHEMA = _object(
-    "oc_drake.ContactFlow",
-    "The 539-value contact flow (11 look-ahead frames of 49 values).",
-    {"values": _array(FLOW_SIZE, "the contact-flow vector")},
-)
-_ACTION_SCHEMA = _object(
-    "oc_drake.Action",
-    f"The policy's joint targets, rad, in order: {_JOINTS}.",
-    {"values": _array(g1.NUM_JOINTS, f"joint position targets, rad, in order: {_JOINTS}")},
-)
-_DEVIATION_SCHEMA = _object(
-    "oc_drake.MonitorDeviation",
-    "The failure monitor's output.",
-    {
-        "deviation": {"type": ["number", "null"], "description": "object deviation from the plan, m"},
-        "replan_request": {"type": "boolean", "description": "whether a replan is requested"},
-    },
-)
-_EVENTS_SCHEMA = _object(
-    "oc_drake.Event",
-    "A run event: a plan, a stage change, a replan, a failure.",
-    {
-        "tick": {"type": "integer", "description": "control tick (20 ms) of the event"},
-        "text": {"type": "string", "description": "what happened"},
-    },
-)
-
-
-def _vector3(description: str) -> dict[str, Any]:
-    return {
-        "title": "foxglove.Vector3",
-        "description": description,
-        "type": "object",
-        "properties": {axis: {"type": "number", "description": f"{axis} coordinate length"} for axis in "xyz"},
-    }
-
-
-FRAME_TRANSFORMS_SCHEMA: dict[str, Any] = {
-    "title": "foxglove.FrameTransforms",
-    "description": "An array of FrameTransform messages",
-    "$comment": "Generated by https://github.com/foxglove/schemas",
-    "type": "object",
-    "properties": {
-        "transforms": {
-            "type": "array",
-            "items": {
-                "title": "foxglove.FrameTransform",
-                "description": "A transform between two reference frames in 3D space",
-                "type": "object",
-                "properties": {
-                    "timestamp": {
-                        "type": "object",
-                        "title": "time",
-                        "properties": {
-                            "sec": {"type": "integer", "minimum": 0},
-                            "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
-                        },
-                        "description": "Timestamp of transform",
-                    },
-                    "parent_frame_id": {"type": "string", "description": "Name of the parent frame"},
-                    "child_frame_id": {"type": "string", "description": "Name of the child frame"},
-                    "translation": _vector3("Translation component of the transform"),
-                    "rotation": {
-                        "title": "foxglove.Quaternion",
-                        "description": "Rotation component of the transform",
-                        "type": "object",
-                        "properties": {axis: {"type": "number", "description": f"{axis} value"} for axis in "xyzw"},
-                    },
-                },
-            },
-            "description": "Array of transforms",
-        }
-    },
+TOPIC_TYPES: dict[str, str] = {
+    ROBOT_TOPIC: schemas.ROBOT_STATE,
+    OBJECTS_TOPIC: schemas.FRAME_TRANSFORMS,
+    FLOW_TOPIC: schemas.CONTACT_FLOW,
+    ACTION_TOPIC: schemas.ACTION,
+    DEVIATION_TOPIC: schemas.MONITOR_DEVIATION,
+    EVENTS_TOPIC: schemas.LOG,
+    TF_TOPIC: schemas.FRAME_TRANSFORMS,
 }
-"""Foxglove's ``foxglove.FrameTransforms`` JSON schema (the ``/tf`` topic)."""
-
-_TOPICS: tuple[tuple[str, str, dict[str, Any]], ...] = (
-    (ROBOT_TOPIC, "oc_drake.RobotState", _ROBOT_SCHEMA),
-    (OBJECTS_TOPIC, "oc_drake.ObjectStates", _OBJECTS_SCHEMA),
-    (FLOW_TOPIC, "oc_drake.ContactFlow", _FLOW_SCHEMA),
-    (ACTION_TOPIC, "oc_drake.Action", _ACTION_SCHEMA),
-    (DEVIATION_TOPIC, "oc_drake.MonitorDeviation", _DEVIATION_SCHEMA),
-    (EVENTS_TOPIC, "oc_drake.Event", _EVENTS_SCHEMA),
-    (TF_TOPIC, "foxglove.FrameTransforms", FRAME_TRANSFORMS_SCHEMA),
-)
-TOPICS: tuple[str, ...] = tuple(topic for topic, _, _ in _TOPICS)
+"""Every topic of a run log, in registration order, and its protobuf message type."""
+TOPICS: tuple[str, ...] = tuple(TOPIC_TYPES)
 """Every topic of a run log, in registration order."""
+
+CHUNK_SIZE = 256 * 1024
+"""Uncompressed bytes of messages the writer gathers before it writes them as one zstd chunk.
+
+About 1.4 s of simulated time of a closed-loop log: what a run killed without closing its log loses.
+"""
+METADATA_NAME = "oc_drake.run_log"
+"""The name of the metadata record that describes the arrays' layouts."""
+LOG_LEVEL_INFO = 2
+"""``foxglove.Log.Level.INFO``."""
+_TICK_NS = round(CONTROL_PERIOD_S * 1e9)
 
 
 def log_time_ns(t: float) -> int:
@@ -210,23 +109,12 @@ def log_time_ns(t: float) -> int:
     return int(round(float(t) * 1e9))
 
 
-def _floats(values: ArrayLike, shape: tuple[int, ...], what: str) -> list[Any]:
-    """``values`` as nested Python floats of ``shape`` (a non-finite value stays: `_write` writes it as ``null``)."""
+def _array(values: ArrayLike, shape: tuple[int, ...], what: str) -> FloatArray:
+    """``values`` as a float64 array of ``shape``; a `ValueError` names ``what`` otherwise."""
     a = np.asarray(values, dtype=np.float64)
     if a.shape != shape:
         raise ValueError(f"{what}: expected shape {shape}, got {a.shape}")
-    return a.tolist()  # type: ignore[no-any-return]
-
-
-def _nulls(message: Any) -> Any:
-    """``message`` with every non-finite float replaced by ``None`` (strict JSON has no NaN)."""
-    if isinstance(message, float):
-        return message if math.isfinite(message) else None
-    if isinstance(message, dict):
-        return {k: _nulls(v) for k, v in message.items()}
-    if isinstance(message, list):
-        return [_nulls(v) for v in message]
-    return message
+    return a
 
 
 def _quaternions(rotations: FloatArray) -> list[list[float]]:
@@ -258,15 +146,25 @@ def _quaternions(rotations: FloatArray) -> list[list[float]]:
     return out
 
 
-def _transform(ns: int, child: str, p: list[float], q: list[float]) -> dict[str, Any]:
-    """One ``foxglove.FrameTransform``: position ``p`` (3) and quaternion ``q`` (w, x, y, z), Python floats."""
-    w, x, y, z = q
+_PARENT = wire.string(2, WORLD_FRAME)
+_XYZ = (wire.double_key(1), wire.double_key(2), wire.double_key(3))
+_XYZW = (*_XYZ, wire.double_key(4))
+_POSE = struct.Struct("<" + "B" * 3 + "d" + "Bd" * 2 + "B" * 3 + "d" + "Bd" * 3)
+"""A ``FrameTransform``'s translation (field 4, 27 bytes) and rotation (field 5, 36 bytes), every double written."""
+
+
+def _timestamp_field(ns: int) -> bytes:
+    """Field 1, ``timestamp``, of every run-log message but ``FrameTransforms`` (and of ``FrameTransform``)."""
+    return wire.length_delimited(1, wire.timestamp(ns))
+
+
+def _metadata() -> dict[str, str]:
+    layout = ", ".join(f"{name} ({size})" for name, size in FRAME_LAYOUT)
     return {
-        "timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000},
-        "parent_frame_id": WORLD_FRAME,
-        "child_frame_id": child,
-        "translation": {"x": p[0], "y": p[1], "z": p[2]},
-        "rotation": {"x": x, "y": y, "z": z, "w": w},
+        "joint_names": ",".join(g1.JOINT_NAMES),
+        "tracked_bodies": ",".join(g1.TRACKED_BODIES),
+        "contact_flow_offsets": ",".join(str(k) for k in OFFSETS),
+        "contact_flow_layout": f"{len(OFFSETS)} frames, one per offset (control ticks ahead), each: {layout}",
     }
 
 
@@ -292,55 +190,83 @@ class RunLogWriter:
     """Writes a run log (see the module docstring for the topics); a context manager that closes it.
 
     Every topic's schema and channel is registered when the file is opened, so even an unused
-    topic shows in Foxglove. Messages should be written in non-decreasing time.
+    topic shows in Foxglove. Messages should be written in non-decreasing time. The messages are
+    encoded by `oc_drake.proto.wire` into the bytes protobuf's own serializer writes for them.
 
     Args:
         path: the ``.mcap`` file to create (an existing file is replaced).
+        chunk_size: uncompressed bytes of messages per zstd chunk (default `CHUNK_SIZE`).
     """
 
-    def __init__(self, path: str | os.PathLike[str]) -> None:
+    def __init__(self, path: str | os.PathLike[str], *, chunk_size: int = CHUNK_SIZE) -> None:
+        if chunk_size < 1:
+            raise ValueError(f"chunk_size must be >= 1 byte, got {chunk_size!r}")
         self.path = os.fspath(path)
         self._stream: IO[bytes] | None = open(self.path, "wb")  # closed by close()
-        self._writer = Writer(self._stream)
+        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="oc_drake")
-        self._channels: dict[str, int] = {}
-        for topic, name, schema in _TOPICS:
-            schema_id = self._writer.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
-            self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=schema_id)
+        schema_ids: dict[str, int] = {}
+        for name in dict.fromkeys(TOPIC_TYPES.values()):
+            schema_ids[name] = self._writer.register_schema(
+                name=name, encoding="protobuf", data=schemas.file_descriptor_set(name)
+            )
+        self._channels = {
+            topic: self._writer.register_channel(topic=topic, message_encoding="protobuf", schema_id=schema_ids[name])
+            for topic, name in TOPIC_TYPES.items()
+        }
+        self._writer.add_metadata(METADATA_NAME, _metadata())
+        self._child_fields: dict[str, bytes] = {}
+        self._stamp_ns = -1
+        self._stamp_field = b""
 
     @property
     def closed(self) -> bool:
         """Whether `close` was called."""
         return self._stream is None
 
-    def _write(self, topic: str, t: float, message: dict[str, Any]) -> int:
+    def _write(self, topic: str, ns: int, data: bytes) -> None:
         if self._stream is None:
             raise RuntimeError(f"run log {self.path} is closed")
-        ns = log_time_ns(t)
-        try:
-            text = _ENCODE(message)
-        except ValueError:  # a non-finite float: written as null
-            text = _ENCODE(_nulls(message))
-        self._writer.add_message(channel_id=self._channels[topic], log_time=ns, data=text.encode(), publish_time=ns)
-        return ns
+        self._writer.add_message(channel_id=self._channels[topic], log_time=ns, data=data, publish_time=ns)
+
+    def _stamp(self, ns: int) -> bytes:
+        """`_timestamp_field` of ``ns``, kept for the next message (the messages of one publish share a time)."""
+        if ns != self._stamp_ns:
+            self._stamp_ns, self._stamp_field = ns, _timestamp_field(ns)
+        return self._stamp_field
+
+    def _transforms(
+        self, stamp: bytes, names: Sequence[str], positions: list[list[float]], quaternions: list[list[float]]
+    ) -> bytes:
+        """A ``foxglove.FrameTransforms`` of world poses: ``positions`` (3 each) and ``quaternions`` (w, x, y, z each)."""
+        out = []
+        head = stamp + _PARENT
+        for name, (px, py, pz), (w, x, y, z) in zip(names, positions, quaternions, strict=True):
+            child = self._child_fields.get(name)
+            if child is None:
+                child = self._child_fields[name] = wire.string(3, name)
+            if px and py and pz and x and y and z and w:  # no zero (+0.0 or -0.0): every field written
+                # translation (field 4, 27 bytes): x y z (fields 1 2 3); rotation (field 5, 36 bytes): x y z w (1 2 3 4)
+                pose = _POSE.pack(0x22, 27, 0x09, px, 0x11, py, 0x19, pz, 0x2A, 36, 0x09, x, 0x11, y, 0x19, z, 0x21, w)
+            else:
+                pose = wire.length_delimited(4, wire.doubles(_XYZ, [px, py, pz])) + wire.length_delimited(
+                    5, wire.doubles(_XYZW, [x, y, z, w])
+                )
+            out.append(wire.length_delimited(1, head + child + pose))
+        return b"".join(out)
 
     def write_robot(self, t: float, snapshot: RobotSnapshot) -> None:
         """``/robot/state`` and the ``/tf`` of the pelvis and the tracked bodies at time ``t`` (s)."""
         s = snapshot.state
-        base_position = _floats(s.base_position, (3,), "base_position")
-        base_quaternion = _floats(s.base_quaternion, (4,), "base_quaternion")
-        ns = self._write(
-            ROBOT_TOPIC,
-            t,
-            {
-                "time": float(t),
-                "base_position": base_position,
-                "base_quaternion": base_quaternion,
-                "base_linear_velocity": _floats(s.base_linear_velocity, (3,), "base_linear_velocity"),
-                "base_angular_velocity": _floats(s.base_angular_velocity, (3,), "base_angular_velocity"),
-                "joint_positions": _floats(s.joint_positions, (g1.NUM_JOINTS,), "joint_positions"),
-                "joint_velocities": _floats(s.joint_velocities, (g1.NUM_JOINTS,), "joint_velocities"),
-            },
+        base_position = _array(s.base_position, (3,), "base_position")
+        base_quaternion = _array(s.base_quaternion, (4,), "base_quaternion")
+        fields = (
+            base_position,
+            base_quaternion,
+            _array(s.base_linear_velocity, (3,), "base_linear_velocity"),
+            _array(s.base_angular_velocity, (3,), "base_angular_velocity"),
+            _array(s.joint_positions, (g1.NUM_JOINTS,), "joint_positions"),
+            _array(s.joint_velocities, (g1.NUM_JOINTS,), "joint_velocities"),
         )
         positions = np.asarray(snapshot.bodies.positions, dtype=np.float64)
         rotations = np.asarray(snapshot.bodies.rotations, dtype=np.float64)
@@ -349,41 +275,59 @@ class RunLogWriter:
             raise ValueError(
                 f"bodies: expected positions ({n}, 3) and rotations ({n}, 3, 3), got {positions.shape}, {rotations.shape}"
             )
-        transforms = [_transform(ns, g1.BASE_BODY, base_position, base_quaternion)]
-        transforms += [
-            _transform(ns, name, p, q)
-            for name, p, q in zip(g1.TRACKED_BODIES, positions.tolist(), _quaternions(rotations), strict=True)
-        ]
-        self._write(TF_TOPIC, t, {"transforms": transforms})
+        ns = log_time_ns(t)
+        stamp = self._stamp(ns)
+        self._write(ROBOT_TOPIC, ns, stamp + b"".join(wire.packed_doubles(i, a) for i, a in enumerate(fields, start=2)))
+        tf = self._transforms(
+            stamp,
+            (g1.BASE_BODY, *g1.TRACKED_BODIES),
+            [base_position.tolist(), *positions.tolist()],
+            [base_quaternion.tolist(), *_quaternions(rotations)],
+        )
+        self._write(TF_TOPIC, ns, tf)
 
     def write_objects(self, t: float, objects: ObjectStates) -> None:
-        """``/objects`` and, when there are objects, their ``/tf`` at time ``t`` (s)."""
+        """``/objects``: the objects' world poses at time ``t`` (s), an empty message when there are none."""
         names = [str(n) for n in objects.names]
         poses = np.asarray(objects.poses, dtype=np.float64)
         if not names and poses.size == 0:
             poses = poses.reshape(0, 7)
-        rows = _floats(poses, (len(names), 7), "poses")
-        ns = self._write(OBJECTS_TOPIC, t, {"names": names, "poses": rows})
-        if names:
-            transforms = [_transform(ns, name, row[:3], row[3:]) for name, row in zip(names, rows, strict=True)]
-            self._write(TF_TOPIC, t, {"transforms": transforms})
+        rows = _array(poses, (len(names), 7), "poses").tolist()
+        ns = log_time_ns(t)
+        self._write(OBJECTS_TOPIC, ns, self._transforms(self._stamp(ns), names, [r[:3] for r in rows], [r[3:] for r in rows]))
 
     def write_flow(self, t: float, vector: ArrayLike) -> None:
-        """``/contact_flow``: the 539-value vector at time ``t`` (s)."""
-        self._write(FLOW_TOPIC, t, {"values": _floats(vector, (FLOW_SIZE,), "contact_flow")})
+        """``/contact_flow``: the 539-value vector at time ``t`` (s), rounded to float32 (beyond its range: infinite)."""
+        values = _array(vector, (FLOW_SIZE,), "contact_flow")
+        with np.errstate(over="ignore"):
+            single = values.astype(np.float32)
+        ns = log_time_ns(t)
+        self._write(FLOW_TOPIC, ns, self._stamp(ns) + wire.packed_floats(2, single))
 
     def write_action(self, t: float, vector: ArrayLike) -> None:
         """``/action``: the 29 joint targets at time ``t`` (s)."""
-        self._write(ACTION_TOPIC, t, {"values": _floats(vector, (g1.NUM_JOINTS,), "action")})
+        values = _array(vector, (g1.NUM_JOINTS,), "action")
+        ns = log_time_ns(t)
+        self._write(ACTION_TOPIC, ns, self._stamp(ns) + wire.packed_doubles(2, values))
 
     def write_deviation(self, t: float, deviation: float, request: bool) -> None:
         """``/monitor/deviation``: the monitor's deviation (m) and replan request at time ``t`` (s)."""
-        d = float(deviation)
-        self._write(DEVIATION_TOPIC, t, {"deviation": d if np.isfinite(d) else None, "replan_request": bool(request)})
+        ns = log_time_ns(t)
+        self._write(DEVIATION_TOPIC, ns, self._stamp(ns) + wire.double(2, float(deviation)) + wire.integer(3, int(bool(request))))
 
     def write_event(self, t: float, tick: int, text: str) -> None:
-        """``/events``: event ``text`` of control tick ``tick``, logged at time ``t`` (s)."""
-        self._write(EVENTS_TOPIC, t, {"tick": int(tick), "text": str(text)})
+        """``/events``: event ``text`` of control tick ``tick`` (>= 0), logged at time ``t`` (s)."""
+        tick = int(tick)
+        if tick < 0:
+            raise ValueError(f"event tick must be >= 0, got {tick}")
+        ns = log_time_ns(t)
+        data = (
+            _timestamp_field(tick * _TICK_NS)
+            + wire.integer(2, LOG_LEVEL_INFO)
+            + wire.string(3, str(text))
+            + wire.string(4, EVENT_SOURCE)
+        )
+        self._write(EVENTS_TOPIC, ns, data)
 
     def close(self) -> None:
         """Write the summary and close the file; calling it again does nothing."""
@@ -408,12 +352,12 @@ class RobotLog:
 
     Attributes:
         time: (N,) s.
-        base_position: (N, 3).
+        base_position: (N, 3) m.
         base_quaternion: (N, 4) (w, x, y, z).
-        base_linear_velocity: (N, 3).
-        base_angular_velocity: (N, 3).
-        joint_positions: (N, 29), `g1.JOINT_NAMES` order.
-        joint_velocities: (N, 29).
+        base_linear_velocity: (N, 3) m/s.
+        base_angular_velocity: (N, 3) rad/s.
+        joint_positions: (N, 29) rad, `g1.JOINT_NAMES` order.
+        joint_velocities: (N, 29) rad/s.
     """
 
     time: FloatArray
@@ -432,7 +376,7 @@ class ObjectsLog:
     Attributes:
         time: (N,) s.
         names: the object names (``()`` when there is no message).
-        poses: (N, M, 7) position then quaternion (w, x, y, z).
+        poses: (N, M, 7) position (m) then quaternion (w, x, y, z), world frame.
     """
 
     time: FloatArray
@@ -446,7 +390,7 @@ class VectorLog:
 
     Attributes:
         time: (N,) s.
-        values: (N, K).
+        values: (N, K): the contact flow's 539 values (float32 values, as float64), or the 29 joint targets (rad).
     """
 
     time: FloatArray
@@ -520,11 +464,33 @@ class _Reading:
     reason: str = ""
 
 
-def _messages(path: str, reading: _Reading) -> Iterator[tuple[str, int, dict[str, Any]]]:
-    """The run-log messages of ``path`` in file order, as (topic, log time ns, decoded message).
+def _decoder(path: str, factory: DecoderFactory, schema: Schema | None, channel: Channel) -> Callable[[bytes], Any]:
+    """The protobuf decoder of ``channel``, built by ``factory`` from the descriptors in its ``schema`` record."""
+    topic, expected = channel.topic, TOPIC_TYPES[channel.topic]
+    if channel.message_encoding != "protobuf":
+        earlier = " (a log of oc_drake's earlier JSON format)" if channel.message_encoding == "json" else ""
+        raise InvalidRunLogError(
+            path, f"topic {topic} has message encoding {channel.message_encoding!r}{earlier}, not 'protobuf'"
+        )
+    if schema is None or schema.encoding != "protobuf" or schema.name != expected:
+        found = "no schema" if schema is None else f"schema {schema.name!r} ({schema.encoding!r})"
+        raise InvalidRunLogError(path, f"topic {topic} has {found}, not the protobuf schema {expected!r}")
+    try:
+        decoder = factory.decoder_for(channel.message_encoding, schema)
+    except (McapError, DecodeError, TypeError, ValueError, KeyError) as e:
+        raise InvalidRunLogError(path, f"the schema of topic {topic} is not a readable FileDescriptorSet: {e}") from e
+    if decoder is None:  # pragma: no cover - the factory decodes every protobuf schema it can read
+        raise InvalidRunLogError(path, f"no protobuf decoder for topic {topic}")
+    return decoder
 
-    The file is read as a stream: a parse error at its end (a cut) ends the messages and marks
-    ``reading`` truncated; one before its end means the file is damaged (`InvalidRunLogError`).
+
+def _messages(path: str, reading: _Reading, topics: frozenset[str]) -> Iterator[tuple[str, int, Any]]:
+    """The messages of ``topics`` in ``path`` in file order, as (topic, log time ns, decoded protobuf message).
+
+    The file is read as a stream, each message decoded with the descriptors of its channel's
+    schema record (`mcap_protobuf.decoder.DecoderFactory`). A parse error at the file's end (a
+    cut) ends the messages and marks ``reading`` truncated; one before its end means the file is
+    damaged (`InvalidRunLogError`), and so does a message that its schema does not decode.
     """
     with open(path, "rb") as f:
         size = os.fstat(f.fileno()).st_size
@@ -533,11 +499,12 @@ def _messages(path: str, reading: _Reading) -> Iterator[tuple[str, int, dict[str
             what = "an empty file" if not head else f"not an MCAP file (it starts with {head!r}, not the MCAP magic)"
             raise InvalidRunLogError(path, f"{what}, not a readable MCAP run log")
         f.seek(0)
-        records = StreamReader(f, validate_crcs=True).records
-        channels: dict[int, Channel] = {}
+        records = NonSeekingReader(f, validate_crcs=True).iter_messages(log_time_order=False)
+        factory = DecoderFactory()
+        decoders: dict[int, Callable[[bytes], Any]] = {}
         while True:
             try:
-                record = next(records, None)
+                item = next(records, None)
             except _PARSE_ERRORS as e:
                 where = f.tell()
                 name = "struct.error" if isinstance(e, struct.error) else type(e).__name__
@@ -549,21 +516,22 @@ def _messages(path: str, reading: _Reading) -> Iterator[tuple[str, int, dict[str
                 reading.truncated = True
                 reading.reason = f"the file ends at byte {size}, before its MCAP footer ({why})"
                 return
-            if record is None:
+            if item is None:
                 return
-            if isinstance(record, Channel):
-                channels[record.id] = record
-            elif isinstance(record, Message):
-                channel = channels.get(record.channel_id)
-                if channel is None:
-                    raise InvalidRunLogError(path, f"a message on channel {record.channel_id}, which no channel record declares")
-                if channel.topic not in TOPICS:
-                    continue
-                if channel.message_encoding != "json":
-                    raise InvalidRunLogError(
-                        path, f"topic {channel.topic} has message encoding {channel.message_encoding!r}, not 'json'"
-                    )
-                yield channel.topic, record.log_time, json.loads(record.data)
+            schema, channel, message = item
+            if channel.topic not in topics:
+                continue
+            decoder = decoders.get(channel.id)
+            if decoder is None:
+                decoder = decoders[channel.id] = _decoder(path, factory, schema, channel)
+            try:
+                decoded = decoder(message.data)
+            except DecodeError as e:
+                raise InvalidRunLogError(
+                    path,
+                    f"a {channel.topic} message (log time {message.log_time} ns) does not decode as {TOPIC_TYPES[channel.topic]}: {e}",
+                ) from e
+            yield channel.topic, message.log_time, decoded
 
 
 def _warn_truncated(path: str, reading: _Reading, messages: Sequence[tuple[int, Any]]) -> None:
@@ -573,28 +541,29 @@ def _warn_truncated(path: str, reading: _Reading, messages: Sequence[tuple[int, 
     )
 
 
-def read_topic(path: str | os.PathLike[str], topic: str) -> list[tuple[int, dict[str, Any]]]:
-    """The decoded messages of ``topic`` in the run log at ``path``, as (log time ns, message), in file order.
+def read_topic(path: str | os.PathLike[str], topic: str) -> list[tuple[int, Any]]:
+    """The messages of ``topic`` in the run log at ``path``, as (log time ns, protobuf message), in file order.
 
-    A truncated log (see the module docstring) gives its messages up to the cut and a `TruncatedLogWarning`.
+    Each message is decoded with the descriptors the file carries (a message class built from its
+    schema record: the fields of `TOPIC_TYPES`' type). A truncated log (see the module docstring)
+    gives its messages up to the cut and a `TruncatedLogWarning`.
 
     Raises:
         ValueError: ``topic`` is not one of `TOPICS`.
         InvalidRunLogError: ``path`` is not a run log (the message names it).
     """
-    if topic not in TOPICS:
+    if topic not in TOPIC_TYPES:
         raise ValueError(f"unknown topic {topic!r} (topics: {', '.join(TOPICS)})")
     p = os.fspath(path)
     reading = _Reading()
-    try:
-        messages = [(ns, m) for name, ns, m in _messages(p, reading) if name == topic]
-    except InvalidRunLogError:
-        raise
-    except ValueError as e:  # a message that is not JSON
-        raise InvalidRunLogError(p, f"not a readable MCAP run log: {e}") from e
+    messages = [(ns, m) for _, ns, m in _messages(p, reading, frozenset((topic,)))]
     if reading.truncated:
         _warn_truncated(p, reading, messages)
     return messages
+
+
+_READ = frozenset(TOPICS) - {TF_TOPIC}
+"""The topics `read_run_log` decodes (``/tf`` repeats what ``/robot/state`` holds, for Foxglove)."""
 
 
 def read_run_log(path: str | os.PathLike[str]) -> RunLog:
@@ -608,25 +577,35 @@ def read_run_log(path: str | os.PathLike[str]) -> RunLog:
     """
     p = os.fspath(path)
     reading = _Reading()
-    by_topic: dict[str, list[tuple[int, dict[str, Any]]]] = {t: [] for t in TOPICS}
+    by_topic: dict[str, list[tuple[int, Any]]] = {t: [] for t in _READ}
     try:
-        for topic, ns, message in _messages(p, reading):
+        for topic, ns, message in _messages(p, reading, _READ):
             by_topic[topic].append((ns, message))
         log = _decode(p, by_topic, reading.truncated)
     except InvalidRunLogError:
         raise
-    except (ValueError, KeyError, TypeError) as e:
+    except (ValueError, KeyError, TypeError, AttributeError) as e:
         raise InvalidRunLogError(p, f"not a readable MCAP run log: {e}") from e
     if reading.truncated:
         _warn_truncated(p, reading, [m for messages in by_topic.values() for m in messages])
     return log
 
 
-def _times(messages: list[tuple[int, dict[str, Any]]]) -> FloatArray:
+def _times(messages: list[tuple[int, Any]]) -> FloatArray:
     return np.array([ns / 1e9 for ns, _ in messages], dtype=np.float64)
 
 
-def _decode(path: str, by_topic: dict[str, list[tuple[int, dict[str, Any]]]], truncated: bool) -> RunLog:
+def _poses(message: Any) -> tuple[tuple[str, ...], list[list[float]]]:
+    """The child frames of a ``foxglove.FrameTransforms`` and their poses, position then quaternion (w, x, y, z)."""
+    names, poses = [], []
+    for tf in message.transforms:
+        p, q = tf.translation, tf.rotation
+        names.append(tf.child_frame_id)
+        poses.append([p.x, p.y, p.z, q.w, q.x, q.y, q.z])
+    return tuple(names), poses
+
+
+def _decode(path: str, by_topic: dict[str, list[tuple[int, Any]]], truncated: bool) -> RunLog:
     robot = by_topic[ROBOT_TOPIC]
     fields = (
         ("base_position", (3,)),
@@ -636,26 +615,33 @@ def _decode(path: str, by_topic: dict[str, list[tuple[int, dict[str, Any]]]], tr
         ("joint_positions", (g1.NUM_JOINTS,)),
         ("joint_velocities", (g1.NUM_JOINTS,)),
     )
-    robot_log = RobotLog(_times(robot), **{name: _stack([m[name] for _, m in robot], shape) for name, shape in fields})
+    robot_log = RobotLog(
+        _times(robot), **{name: _stack([list(getattr(m, name)) for _, m in robot], shape) for name, shape in fields}
+    )
 
-    objects = by_topic[OBJECTS_TOPIC]
-    names: tuple[str, ...] = tuple(objects[0][1]["names"]) if objects else ()
-    for ns, m in objects:
-        if tuple(m["names"]) != names:
-            raise ValueError(f"/objects names change at t = {ns / 1e9} s: {names} then {tuple(m['names'])}")
-    objects_log = ObjectsLog(_times(objects), names, _stack([m["poses"] for _, m in objects], (len(names), 7)))
+    objects = [(ns, *_poses(m)) for ns, m in by_topic[OBJECTS_TOPIC]]
+    names: tuple[str, ...] = objects[0][1] if objects else ()
+    for ns, these, _ in objects:
+        if these != names:
+            raise ValueError(f"/objects names change at t = {ns / 1e9} s: {names} then {these}")
+    objects_log = ObjectsLog(_times(by_topic[OBJECTS_TOPIC]), names, _stack([poses for _, _, poses in objects], (len(names), 7)))
 
     def vectors(topic: str, size: int) -> VectorLog:
         messages = by_topic[topic]
-        return VectorLog(_times(messages), _stack([m["values"] for _, m in messages], (size,)))
+        return VectorLog(_times(messages), _stack([list(m.values) for _, m in messages], (size,)))
 
     deviation = by_topic[DEVIATION_TOPIC]
     deviation_log = DeviationLog(
         _times(deviation),
-        np.array([m["deviation"] for _, m in deviation], dtype=np.float64).reshape(-1),
-        np.array([bool(m["replan_request"]) for _, m in deviation], dtype=np.bool_).reshape(-1),
+        np.array([m.deviation for _, m in deviation], dtype=np.float64).reshape(-1),
+        np.array([m.replan_request for _, m in deviation], dtype=np.bool_).reshape(-1),
     )
-    events = tuple((ns / 1e9, int(m["tick"]), str(m["text"])) for ns, m in by_topic[EVENTS_TOPIC])
+    events = []
+    for ns, m in by_topic[EVENTS_TOPIC]:
+        tick, rest = divmod(m.timestamp.ToNanoseconds(), _TICK_NS)
+        if rest:
+            raise ValueError(f"/events at t = {ns / 1e9} s: timestamp {m.timestamp.ToNanoseconds()} ns is not a control tick")
+        events.append((ns / 1e9, int(tick), str(m.message)))
     return RunLog(
         path=path,
         robot=robot_log,
@@ -663,21 +649,24 @@ def _decode(path: str, by_topic: dict[str, list[tuple[int, dict[str, Any]]]], tr
         contact_flow=vectors(FLOW_TOPIC, FLOW_SIZE),
         action=vectors(ACTION_TOPIC, g1.NUM_JOINTS),
         deviation=deviation_log,
-        events=events,
+        events=tuple(events),
         truncated=truncated,
     )
 
 
 __all__ = [
     "ACTION_TOPIC",
+    "CHUNK_SIZE",
     "DEVIATION_TOPIC",
     "EVENTS_TOPIC",
+    "EVENT_SOURCE",
     "FLOW_TOPIC",
-    "FRAME_TRANSFORMS_SCHEMA",
+    "METADATA_NAME",
     "OBJECTS_TOPIC",
     "ROBOT_TOPIC",
     "TF_TOPIC",
     "TOPICS",
+    "TOPIC_TYPES",
     "WORLD_FRAME",
     "DeviationLog",
     "InvalidRunLogError",

@@ -33,14 +33,16 @@ class McapLogger(LeafSystem):
         - action
         - deviation
 
-    The inputs, each written to its topic of `oc_drake.logs` by a periodic publish event:
+    The inputs, each written to its topic of `oc_drake.logs` (protobuf messages, zstd chunks) by a
+    periodic publish event:
 
     - ``robot``: a `RobotSnapshot` (``/robot/state`` and the ``/tf`` of the pelvis and the tracked bodies).
-    - ``objects``: an `ObjectStates` (``/objects`` and the objects' ``/tf``).
+    - ``objects``: an `ObjectStates` (``/objects``, the objects' poses as ``foxglove.FrameTransforms``).
     - ``status``: any object with an ``events`` attribute, a growing tuple of (tick, text), such as a
       `CfGenStatus`; each event is written to ``/events`` once, at the first publish that sees it
       (``None`` counts as no events).
-    - ``contact_flow`` (539), ``action`` (29): ``/contact_flow`` and ``/action``.
+    - ``contact_flow`` (539), ``action`` (29): ``/contact_flow`` (in float32, as the policy reads it)
+      and ``/action``.
     - ``deviation`` (2): the monitor's deviation (m) and replan request (> 0.5 requests),
       ``/monitor/deviation``.
 

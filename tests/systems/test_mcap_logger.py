@@ -112,11 +112,13 @@ def test_a_run_writes_every_topic_at_50hz(tmp_path):
     np.testing.assert_array_equal(log.robot.base_position, np.tile(snap.state.base_position, (6, 1)))
     assert log.objects.names == ("box",)
     np.testing.assert_array_equal(log.objects.poses, np.tile(OBJECTS.poses, (6, 1, 1)))
-    np.testing.assert_array_equal(log.contact_flow.values, np.tile(FLOW, (6, 1)))
+    np.testing.assert_array_equal(log.contact_flow.values, np.tile(FLOW.astype(np.float32), (6, 1)))  # written in float32
     np.testing.assert_array_equal(log.action.values, np.tile(ACTION, (6, 1)))
     np.testing.assert_array_equal(log.deviation.deviation, np.full(6, 0.125))
     assert log.deviation.replan_request.all()
-    assert len(read_topic(path, "/tf")) == 12  # robot and objects, per publish
+    assert (
+        len(read_topic(path, "/tf")) == len(read_topic(path, "/objects")) == 6
+    )  # the robot's and the objects' transforms, per publish
 
     # Every event of the status the last publish saw is written exactly once, in order,
     # at the first publish after it appeared.
