@@ -1,11 +1,12 @@
-"""The diagram renderer: the graph read from pydrake, the SVG it draws, and the files written."""
+"""The diagram renderer: Drake's DOT text made stable, laid out by graphviz-pure, and the files written."""
 
 from __future__ import annotations
 
 import os
-import shutil
+import re
 import subprocess
 import sys
+import sysconfig
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -14,15 +15,15 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Adder, ConstantVectorSource, Gain, Integrator, Multiplexer
 
 from oc_drake.diagram_svg import (
-    DiagramGraph,
-    Edge,
-    SystemNode,
-    diagram_graph,
+    GRAPHVIZ_COMMAND,
+    GraphvizNotFoundError,
+    GraphvizRenderError,
+    find_graphviz,
     render_svg,
-    sorted_dot_edges,
-    stable_names,
+    stable_dot,
     write_diagram,
 )
+from oc_drake.errors import OcDrakeError
 
 SVG = "{http://www.w3.org/2000/svg}"
 
@@ -54,109 +55,184 @@ def _feedback_diagram(gain_name: str = "gain", export: bool = False):
     return diagram, made
 
 
-def _edge_paths(root: ET.Element) -> list[ET.Element]:
-    return [p for p in root.iter(f"{SVG}path") if p.find(f"{SVG}title") is not None]
+def _texts(root: ET.Element) -> list[str]:
+    return [t.text or "" for t in root.iter(f"{SVG}text")]
 
 
-def _texts(root: ET.Element) -> set[str]:
-    return {t.text or "" for t in root.iter(f"{SVG}text")}
+def _groups(root: ET.Element, css_class: str) -> list[ET.Element]:
+    return [g for g in root.iter(f"{SVG}g") if g.get("class") == css_class]
 
 
-def test_diagram_graph_finds_systems_and_exactly_the_connections():
-    diagram, made = _feedback_diagram()
-    graph = diagram_graph(diagram)
-    assert [s.name for s in graph.systems] == ["adder", "constant", "gain", "integrator"]
-    assert {(e.src, e.src_port, e.dst, e.dst_port) for e in graph.edges} == made
-    assert len(graph.edges) == len(made)
-    adder = next(s for s in graph.systems if s.name == "adder")
-    assert adder.inputs == ("u0", "u1") and adder.outputs == ("sum",)
-    assert graph.inputs == () and graph.outputs == ()
+def _node_titles(root: ET.Element) -> dict[str, str]:
+    """SVG node id (``s2``) -> the system name its label shows (``name=...``)."""
+    out = {}
+    for group in _groups(root, "node"):
+        names = [t[len("name=") :] for t in _texts(group) if t.startswith("name=")]
+        out[group.find(f"{SVG}title").text] = names[0] if names else ""
+    return out
 
 
-def test_diagram_graph_reads_exported_ports_and_is_deterministic():
-    diagram, _ = _feedback_diagram(export=True)
-    graph = diagram_graph(diagram)
-    assert [(p.name, p.system, p.port) for p in graph.outputs] == [("y", "integrator", "y0")]
-    assert graph == diagram_graph(diagram)
-    assert list(graph.edges) == sorted(graph.edges)
+def _wires_drawn(root: ET.Element, names: dict[str, str]) -> set[tuple[str, str]]:
+    """(source system, destination system) of each drawn edge, from the edge titles ``s2:y0:e->s3:u0:w``."""
+    out = set()
+    for group in _groups(root, "edge"):
+        src, dst = group.find(f"{SVG}title").text.split("->")
+        out.add((names[src.split(":")[0]], names[dst.split(":")[0]]))
+    return out
 
 
-def test_render_svg_parses_names_every_system_and_one_titled_path_per_edge():
+def test_stable_dot_renumbers_ids_in_order_and_sorts_each_block_of_wires():
+    text = "\n".join(
+        [
+            "digraph _40 {",
+            "subgraph cluster40diagram {",
+            "label=<<B>s9 [x]</B>>;",  # label text that looks like a node is not a node line
+            "subgraph cluster37diagram {",
+            "subgraph clusters37in {",
+            "s37in [shape=none, label=<",
+            ">];",
+            "}",
+            "s12 [shape=none, border=0, label=<",
+            ">];",
+            "s9 [shape=none, border=0, label=<",
+            ">];",
+            "s9:y0:e -> s12:u1:w",
+            "s37in:0:e -> s12:u0:w [color=blue];",
+            "s9:y0:e -> s12:u0:w",
+            "}",
+            "s38 [shape=none, border=0, label=<",
+            ">];",
+            "s38:y10:e -> s37in:0:w",
+            "s38:y9:e -> s37in:0:w",
+            "}",
+            "}",
+            "",
+        ]
+    )
+    # Ids by first appearance: 40 -> 1, 37 -> 2, 12 -> 3, 9 -> 4, 38 -> 5; y9 before y10.
+    assert stable_dot(text) == "\n".join(
+        [
+            "digraph _1 {",
+            "subgraph cluster1diagram {",
+            "label=<<B>s9 [x]</B>>;",
+            "subgraph cluster2diagram {",
+            "subgraph clusters2in {",
+            "s2in [shape=none, label=<",
+            ">];",
+            "}",
+            "s3 [shape=none, border=0, label=<",
+            ">];",
+            "s4 [shape=none, border=0, label=<",
+            ">];",
+            "s2in:0:e -> s3:u0:w [color=blue];",
+            "s4:y0:e -> s3:u0:w",
+            "s4:y0:e -> s3:u1:w",
+            "}",
+            "s5 [shape=none, border=0, label=<",
+            ">];",
+            "s5:y9:e -> s2in:0:w",
+            "s5:y10:e -> s2in:0:w",
+            "}",
+            "}",
+            "",
+        ]
+    )
+
+
+def test_stable_dot_is_the_same_for_the_same_diagram_built_twice_in_one_process():
+    first, _ = _feedback_diagram()
+    _feedback_diagram()  # more systems made in between: Drake's ids of the next diagram move on
+    second, _ = _feedback_diagram()
+    assert first.GetGraphvizString() != second.GetGraphvizString()
+    assert stable_dot(first.GetGraphvizString()) == stable_dot(second.GetGraphvizString())
+
+
+def test_stable_dot_keeps_every_wire_of_the_diagram():
     diagram, made = _feedback_diagram(export=True)
-    graph = diagram_graph(diagram)
-    svg = render_svg(graph, title="feedback")
+    dot = stable_dot(diagram.GetGraphvizString())
+    internal = [line for line in dot.split("\n") if re.fullmatch(r"s\d+:y\d+:e -> s\d+:u\d+:w", line)]
+    assert len(internal) == len(made) == len(diagram.connection_map())
+    assert "@" not in dot
+
+
+def test_render_svg_names_every_system_and_draws_every_wire():
+    diagram, made = _feedback_diagram(export=True)
+    svg = render_svg(stable_dot(diagram.GetGraphvizString()))
     root = ET.fromstring(svg)
     assert root.tag == f"{SVG}svg"
-    texts = _texts(root)
-    for system in graph.systems:
-        assert system.name in texts
-        for port in system.inputs + system.outputs:
-            assert port in texts
-    paths = _edge_paths(root)
-    assert len(paths) == len(made)
-    assert {p.find(f"{SVG}title").text for p in paths} == {e.label() for e in graph.edges}
-    assert all(p.get("marker-end", "").startswith("url(#") for p in paths)
-    assert "http" not in svg.replace('xmlns="http://www.w3.org/2000/svg"', "")  # nothing external
+    names = _node_titles(root)
+    assert sorted(n for n in names.values() if n) == sorted(s.get_name() for s in diagram.GetSystems())
+    assert "name=feedback" in _texts(root)
+    for system in diagram.GetSystems():
+        for i in range(system.num_input_ports()):
+            assert system.get_input_port(i).get_name() in _texts(root)
+    drawn = _wires_drawn(root, names | {"s1out": "the diagram's output ports"})
+    assert drawn == {(src, dst) for src, _, dst, _ in made} | {("integrator", "the diagram's output ports")}
 
 
-def test_render_svg_layers_forward_edges_and_routes_the_loop_back():
-    graph = diagram_graph(_feedback_diagram()[0])
-    root = ET.fromstring(render_svg(graph))
-    # The loop adder -> integrator -> gain -> adder has exactly one edge that goes back a column.
-    back = [p for p in _edge_paths(root) if "back" in (p.get("class") or "")]
-    assert [p.find(f"{SVG}title").text for p in back] == ["gain.y0 -> adder.u1"]
-    # Boxes get taller with more ports: the adder (two inputs) is taller than the gain (one).
-    rects = {}
-    for group in root.iter(f"{SVG}g"):
-        rect, name = group.find(f"{SVG}rect"), group.find(f"{SVG}text")
-        if rect is not None and name is not None:
-            rects[name.text] = rect
-    assert float(rects["adder"].get("height")) > float(rects["gain"].get("height"))
-    assert float(rects["constant"].get("x")) < float(rects["adder"].get("x")) < float(rects["integrator"].get("x"))
-    assert float(rects["integrator"].get("x")) < float(rects["gain"].get("x"))
+def test_render_svg_is_the_same_bytes_twice():
+    diagram, _ = _feedback_diagram()
+    dot = stable_dot(diagram.GetGraphvizString())
+    assert render_svg(dot).encode() == render_svg(dot).encode()
 
 
-def test_render_svg_escapes_names():
+def test_render_svg_shows_names_drake_escaped():
     diagram, _ = _feedback_diagram(gain_name="a<b&c")
-    svg = render_svg(diagram_graph(diagram), title="t<&>")
-    root = ET.fromstring(svg)
-    assert "a<b&c" in _texts(root)
-    assert "a&lt;b&amp;c" in svg
-    assert "a<b&c.y0 -> adder.u1" in {p.find(f"{SVG}title").text for p in _edge_paths(root)}
+    root = ET.fromstring(render_svg(stable_dot(diagram.GetGraphvizString())))
+    assert "name=a<b&c" in _texts(root)
 
 
-def test_render_svg_rejects_edges_to_unknown_ports():
-    graph = DiagramGraph(systems=(SystemNode("a", (), ("y",)),), edges=(Edge("a", "y", "b", "u"),))
-    with pytest.raises(ValueError, match="a.y -> b.u"):
-        render_svg(graph)
+def test_find_graphviz_prefers_the_one_beside_python_then_path(tmp_path, monkeypatch):
+    beside, on_path = tmp_path / "venv-bin", tmp_path / "path-bin"
+    for folder in (beside, on_path):
+        folder.mkdir()
+        program = folder / GRAPHVIZ_COMMAND
+        program.write_text("#!/bin/sh\n")
+        program.chmod(0o755)
+    real_get_path = sysconfig.get_path
+    monkeypatch.setattr(sysconfig, "get_path", lambda name, *a, **k: str(beside) if name == "scripts" else real_get_path(name))
+    monkeypatch.setenv("PATH", str(on_path))
+    assert find_graphviz() == beside / GRAPHVIZ_COMMAND
+    (beside / GRAPHVIZ_COMMAND).unlink()
+    assert find_graphviz() == on_path / GRAPHVIZ_COMMAND
 
 
-def test_write_diagram_writes_svg_and_dot_with_our_renderer(tmp_path, monkeypatch):
-    monkeypatch.setattr(shutil, "which", lambda *args, **kwargs: None)
-    diagram, made = _feedback_diagram()
+def test_a_missing_program_raises_a_clear_error_and_the_dot_file_is_still_written(tmp_path, monkeypatch):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    real_get_path = sysconfig.get_path
+    monkeypatch.setattr(sysconfig, "get_path", lambda name, *a, **k: str(empty) if name == "scripts" else real_get_path(name))
+    monkeypatch.setenv("PATH", str(empty))
+    with pytest.raises(GraphvizNotFoundError, match="graphviz-pure: not found .*pip install graphviz-pure") as info:
+        find_graphviz()
+    assert isinstance(info.value, OcDrakeError) and str(empty) in str(info.value)
+    diagram, _ = _feedback_diagram()
+    out = tmp_path / "diagram.svg"
+    with pytest.raises(GraphvizNotFoundError):
+        write_diagram(diagram, out)
+    assert not out.exists()
+    assert out.with_suffix(".dot").read_text(encoding="utf-8") == stable_dot(diagram.GetGraphvizString())
+
+
+def test_a_failing_program_raises_its_status_and_error_output(tmp_path):
+    failing = tmp_path / "failing"
+    failing.write_text("#!/bin/sh\necho 'syntax error in line 3' >&2\nexit 2\n")
+    failing.chmod(0o755)
+    with pytest.raises(GraphvizRenderError, match="exit status 2, syntax error in line 3"):
+        render_svg("digraph {", program=failing)
+    with pytest.raises(GraphvizRenderError, match="cannot be run"):
+        render_svg("digraph {}", program=tmp_path / "absent")
+    with pytest.raises(GraphvizRenderError, match="exit status 1"):
+        render_svg("digraph { a -> }")  # the real program, on bad DOT text
+
+
+def test_write_diagram_writes_the_svg_and_dot(tmp_path):
+    diagram, _ = _feedback_diagram()
     out = tmp_path / "nested" / "diagram.svg"
     assert write_diagram(diagram, out) == out
-    root = ET.fromstring(out.read_text(encoding="utf-8"))
-    assert len(_edge_paths(root)) == len(made)
-    assert out.with_suffix(".dot").read_text(encoding="utf-8").startswith("digraph")
-
-
-def test_write_diagram_uses_dot_when_present(tmp_path, monkeypatch):
-    calls = []
-
-    def fake_run(cmd, **kwargs):
-        calls.append((cmd, kwargs))
-        return subprocess.CompletedProcess(cmd, 0, stdout="<svg>from dot</svg>", stderr="")
-
-    monkeypatch.setattr(shutil, "which", lambda name, *args, **kwargs: "/opt/graphviz/dot" if name == "dot" else None)
-    monkeypatch.setattr(subprocess, "run", fake_run)
-    diagram, _ = _feedback_diagram()
-    out = write_diagram(diagram, tmp_path / "d.svg")
-    assert out.read_text(encoding="utf-8") == "<svg>from dot</svg>"
-    [(cmd, kwargs)] = calls
-    assert cmd == ["/opt/graphviz/dot", "-Tsvg"]
-    assert kwargs["input"] == (tmp_path / "d.dot").read_text(encoding="utf-8")
-    assert kwargs["timeout"] == 60 and kwargs["check"] is True
+    dot = out.with_suffix(".dot").read_text(encoding="utf-8")
+    assert dot == stable_dot(diagram.GetGraphvizString()) and dot.startswith("digraph _1 {")
+    assert out.read_text(encoding="utf-8") == render_svg(dot)
 
 
 def test_write_diagram_rejects_non_svg(tmp_path):
@@ -167,53 +243,7 @@ def test_write_diagram_rejects_non_svg(tmp_path):
     assert not target.exists() and not target.with_suffix(".dot").exists()
 
 
-def test_render_svg_draws_the_kinematic_loop():
-    from oc_drake.planning.scenarios import random_scenario
-    from oc_drake.systems.closed_loop import build_kinematic_loop
-    from oc_drake.tasks.stages import single_skill_task
-
-    scene, goal = random_scenario("carry-box", 0)
-    loop = build_kinematic_loop(scene, single_skill_task(goal))
-    root = ET.fromstring(render_svg(diagram_graph(loop.diagram), title=loop.diagram.get_name()))
-    texts = _texts(root)
-    for name in ("cf_gen", "contact_flow_sampler", "failure_monitor", "kinematic_executor"):
-        assert name in texts
-    assert len(_edge_paths(root)) == len(loop.diagram.connection_map())
-
-
-def test_render_svg_routes_a_skip_edge_around_the_box_between():
-    graph = DiagramGraph(
-        systems=(SystemNode("a", (), ("y",)), SystemNode("b", ("u",), ("y",)), SystemNode("c", ("u0", "u1"), ())),
-        edges=(Edge("a", "y", "b", "u"), Edge("a", "y", "c", "u1"), Edge("b", "y", "c", "u0")),
-    )
-    root = ET.fromstring(render_svg(graph))
-    rect_b = next(
-        g.find(f"{SVG}rect")
-        for g in root.iter(f"{SVG}g")
-        if g.find(f"{SVG}text") is not None and g.find(f"{SVG}text").text == "b"
-    )
-    top, bottom = float(rect_b.get("y")), float(rect_b.get("y")) + float(rect_b.get("height"))
-    [skip] = [p for p in _edge_paths(root) if p.find(f"{SVG}title").text == "a.y -> c.u1"]
-    channel_y = float(skip.get("d").split(" L")[1].split()[0].split(",")[1])
-    assert not top <= channel_y <= bottom
-    assert not any("back" in (p.get("class") or "") for p in _edge_paths(root))
-
-
-def test_stable_names_call_address_named_systems_by_their_type():
-    names = [
-        "plant",
-        "drake/systems/Multiplexer@000055e97e5cdcb0",
-        "drake/systems/Gain@00007f00aa000010",
-        "drake/systems/Multiplexer@000055e97e5cd000",
-        "Gain",
-        "an@email",
-    ]
-    assert stable_names(names) == ["plant", "Multiplexer#1", "Gain#1", "Multiplexer#2", "Gain", "an@email"]
-    assert stable_names(["drake/systems/Adder@0000000000000001"]) == ["Adder"]
-    assert stable_names(["drake/systems/Adder@01", "Adder#1", "drake/systems/Adder@02"]) == ["Adder#2", "Adder#1", "Adder#3"]
-
-
-def test_diagram_graph_names_an_unnamed_system_by_its_type():
+def test_an_unnamed_system_is_drawn_by_its_type_without_its_address():
     builder = DiagramBuilder()
     const = builder.AddSystem(ConstantVectorSource([1.0]))
     const.set_name("constant")
@@ -221,40 +251,30 @@ def test_diagram_graph_names_an_unnamed_system_by_its_type():
     builder.Connect(const.get_output_port(), mux.get_input_port(0))
     builder.Connect(const.get_output_port(), mux.get_input_port(1))
     diagram = builder.Build()
-    assert "@" in mux.get_name()
-    graph = diagram_graph(diagram)
-    assert [s.name for s in graph.systems] == ["Multiplexer", "constant"]
-    assert {e.dst for e in graph.edges} == {"Multiplexer"}
+    address = mux.get_name().split("@")[1]
+    svg = render_svg(stable_dot(diagram.GetGraphvizString()))
+    assert "Multiplexer" in _texts(ET.fromstring(svg))
+    assert address not in svg and "@" not in svg
 
 
-def test_sorted_dot_edges_sorts_each_block_of_wires_by_node_and_port_number():
-    text = "\n".join(
-        [
-            "digraph _10 {",
-            "s10 [shape=none];",
-            "s9:y0:e -> s10:u1:w",
-            "s10:y0:e -> s2:u0:w",
-            "s9:y0:e -> s10:u0:w",
-            "s2:y1:e -> s9:u0:w",
-        ]
-        + ["}", "s3:y0:e -> s2:u0:w", "s2:y0:e -> s3:u0:w", "}", ""]
-    )
-    assert sorted_dot_edges(text) == "\n".join(
-        [
-            "digraph _10 {",
-            "s10 [shape=none];",
-            "s2:y1:e -> s9:u0:w",
-            "s9:y0:e -> s10:u0:w",
-            "s9:y0:e -> s10:u1:w",
-            "s10:y0:e -> s2:u0:w",
-        ]
-        + ["}", "s2:y0:e -> s3:u0:w", "s3:y0:e -> s2:u0:w", "}", ""]
-    )
+def test_render_svg_draws_the_kinematic_loop():
+    from oc_drake.planning.scenarios import random_scenario
+    from oc_drake.systems.closed_loop import build_kinematic_loop
+    from oc_drake.tasks.stages import single_skill_task
+
+    scene, goal = random_scenario("carry-box", 0)
+    loop = build_kinematic_loop(scene, single_skill_task(goal))
+    root = ET.fromstring(render_svg(stable_dot(loop.diagram.GetGraphvizString())))
+    names = _node_titles(root)
+    for name in ("cf_gen", "contact_flow_sampler", "failure_monitor", "kinematic_executor"):
+        assert name in names.values()
+    wires = {(src.get_name(), dst.get_name()) for (dst, _), (src, _) in loop.diagram.connection_map().items()}
+    assert _wires_drawn(root, names) == wires
 
 
 @pytest.mark.parametrize("executor", ["kinematic", "assisted"])
 def test_oc_drake_diagram_writes_the_same_bytes_in_two_fresh_processes(tmp_path, executor):
-    """Two processes (with different string hashing) write the same SVG and DOT, with no memory address in them."""
+    """Two processes (with different string hashing and memory layout) write the same SVG and DOT."""
     root = Path(__file__).resolve().parents[1]
     outputs = []
     for hash_seed in ("1", "2"):
@@ -267,4 +287,6 @@ def test_oc_drake_diagram_writes_the_same_bytes_in_two_fresh_processes(tmp_path,
     (svg_1, dot_1), (svg_2, dot_2) = outputs
     assert svg_1 == svg_2
     assert dot_1 == dot_2
-    assert b"@0000" not in svg_1
+    names = _node_titles(ET.fromstring(svg_1))
+    for name in ("cf_gen", "contact_flow_sampler", "failure_monitor", f"{executor}_executor", "mcap_logger"):
+        assert name in names.values()
