@@ -8,10 +8,15 @@ Figures:
   into the torso-yaw frame (``(55, 3) @ (3, 3)``): the least numpy work a flow sample needs,
   measured in the same run so the ratio is comparable across machines and loads.
 - ``ratio``: ``per_tick_us / baseline_us``.
+- ``per_tick_cpu_us``, ``per_env_batched_cpu_us``: the same two figures in this thread's CPU time
+  (``time.thread_time``). On a machine shared with other work a niced process waits for a core,
+  and the wait counts in the wall-clock figures only; the goals are judged on those.
 """
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -73,6 +78,18 @@ def _setup(batch: int | None):
     return tick
 
 
+def _median_cpu_us(fn: Callable[[], object], *, repeat: int, number: int) -> float:
+    """`median_us` in this thread's CPU time instead of wall-clock time."""
+    fn()
+    rounds = []
+    for _ in range(repeat):
+        start = time.thread_time()
+        for _ in range(number):
+            fn()
+        rounds.append((time.thread_time() - start) / number)
+    return float(np.median(rounds) * 1e6)
+
+
 def run(*, repeat: int = 15) -> dict[str, Any]:
     """Measure the figures (see the module docstring)."""
     single = _setup(None)
@@ -82,6 +99,8 @@ def run(*, repeat: int = 15) -> dict[str, Any]:
     baseline = median_us(lambda: vectors @ R, repeat=repeat, number=2000)
     per_tick = median_us(single, repeat=repeat, number=300)
     per_env = median_us(batched, repeat=max(3, repeat // 3), number=3) / BATCH
+    per_tick_cpu = _median_cpu_us(single, repeat=repeat, number=300)
+    per_env_cpu = _median_cpu_us(batched, repeat=max(3, repeat // 3), number=3) / BATCH
     return {
         "benchmark": "sampler",
         "per_tick_us": round(per_tick, 2),
@@ -90,6 +109,8 @@ def run(*, repeat: int = 15) -> dict[str, Any]:
         "baseline_us": round(baseline, 3),
         "baseline": "one numpy (55, 3) @ (3, 3) matmul: rotating one flow's target vectors",
         "ratio": round(per_tick / baseline, 2),
+        "per_tick_cpu_us": round(per_tick_cpu, 2),
+        "per_env_batched_cpu_us": round(per_env_cpu, 3),
         "goal_per_tick_us": GOAL_PER_TICK_US,
         "goal_per_env_batched_us": GOAL_PER_ENV_BATCHED_US,
         "meets_goals": per_tick <= GOAL_PER_TICK_US and per_env <= GOAL_PER_ENV_BATCHED_US,

@@ -109,6 +109,8 @@ class ContactFlow:
 
 _POSITION_SELECT = np.repeat(np.arange(3 * NUM_BODIES) % 3 == 0, 3).astype(np.float64)
 """(45,) ones on the position entries of a frame's 45 body values (position, column 0, column 1 per body)."""
+_SAMPLE_BLOCK = 64
+"""Envs per block of the batched sampler: a block's frames (64 x 11 x 49 values, 276 kB) and vectors fit a core's L2 cache."""
 
 
 @dataclass(frozen=True)
@@ -177,21 +179,28 @@ def sample_flow_vector(targets: FlowTargets, tick: ArrayLike, p_WT: ArrayLike, R
     M = int(np.prod(batch, dtype=np.int64))
     T = targets.frames.shape[-2]
     frames_flat = targets.frames.reshape(-1, FRAME_SIZE)
-    batched = targets.frames.ndim > 2
     length = np.broadcast_to(targets.length, batch).reshape(M)
     ticks = tick.reshape(M)
     origin = np.asarray(p_WT, dtype=np.float64).reshape(M, 1, 3)
     Rz = yaw_rotation_transpose(np.asarray(R_WT, dtype=np.float64).reshape(M, 3, 3))
-    idx = np.minimum(np.maximum(ticks[:, None] + _OFFSETS, 0), length[:, None] - 1)  # (M, 11)
-    if batched:
-        idx = idx + (np.arange(M) * T)[:, None]
-    frames = frames_flat[idx]  # (M, 11, 49)
-    vectors = frames[:, :, : NUM_BODIES * 9].reshape(M, NUM_OFFSETS * NUM_BODIES * 3, 3)
+    idx = np.minimum(np.maximum(ticks[:, None] + _OFFSETS, 0), length[:, None] - 1)  # (M, 11), in range
+    if targets.frames.ndim > 2:
+        idx += (np.arange(M) * T)[:, None]
     # Rotate, then translate the positions only: (p - o) Rz = p Rz - o Rz; the rotation columns are directions.
     shift = np.tile((origin @ Rz).reshape(M, 3), 3 * NUM_BODIES) * _POSITION_SELECT  # (M, 45)
     out = np.empty((M, NUM_OFFSETS, FRAME_SIZE))
-    out[:, :, : NUM_BODIES * 9] = (vectors @ Rz).reshape(M, NUM_OFFSETS, NUM_BODIES * 9) - shift[:, None, :]
-    out[:, :, NUM_BODIES * 9 :] = frames[:, :, NUM_BODIES * 9 :]
+    # Block by block, so each block's gathered frames and rotated vectors stay in cache from one step to the next.
+    n = min(_SAMPLE_BLOCK, M)
+    vectors = np.empty((n, NUM_OFFSETS * NUM_BODIES * 3, 3))
+    rotated = np.empty((n, NUM_OFFSETS * NUM_BODIES * 3, 3))
+    for start in range(0, M, _SAMPLE_BLOCK):
+        stop = min(start + _SAMPLE_BLOCK, M)
+        block = out[start:stop]
+        np.take(frames_flat, idx[start:stop], axis=0, out=block, mode="clip")  # world frames, the flags already in place
+        v, r = vectors[: stop - start], rotated[: stop - start]
+        v.reshape(block.shape[:2] + (NUM_BODIES * 9,))[...] = block[:, :, : NUM_BODIES * 9]
+        np.matmul(v, Rz[start:stop], out=r)
+        np.subtract(r.reshape(block.shape[:2] + (NUM_BODIES * 9,)), shift[start:stop, None, :], out=block[:, :, : NUM_BODIES * 9])
     return out.reshape(batch + (FLOW_SIZE,))
 
 

@@ -116,6 +116,56 @@ def test_batched_sampling_equals_one_at_a_time():
         np.testing.assert_array_equal(batch[n], sample_contact_flow(refs[n], int(ticks[n]), torsos[n]).as_vector())
 
 
+def _flow_by_hand(ref: Reference, tick: int, p: np.ndarray, R: np.ndarray) -> ContactFlow:
+    """The flow of one env written out from its definition: frame clamp(tick + k), R_z(yaw)^T (p_W - p_WT), R_z(yaw)^T R_W."""
+    Ry = yaw_rotation(np.arctan2(R[1, 0], R[0, 0]))
+    frames = [min(max(tick + k, 0), ref.num_frames - 1) for k in OFFSETS]
+    positions = np.array([(ref.body_positions[f] - p) @ Ry for f in frames])  # (11, 5, 3): rows times Ry = Ry^T applied
+    rotations = np.array([[rotation_to_6d(Ry.T @ Rb) for Rb in ref.body_rotations[f]] for f in frames])  # (11, 5, 6)
+    return ContactFlow(
+        torso_position=positions[:, 0],
+        torso_rotation=rotations[:, 0],
+        hand_positions=positions[:, 1:3],
+        hand_rotations=rotations[:, 1:3],
+        foot_positions=positions[:, 3:5],
+        foot_rotations=rotations[:, 3:5],
+        contacts=ref.contacts[frames].astype(float),
+    )
+
+
+@pytest.mark.parametrize("n_envs", [1, 2, 63, 64, 65, 129])
+def test_batched_sampling_at_every_batch_size_matches_the_definition(n_envs):
+    """Batches smaller than, equal to and a little past the sampler's blocks of envs: every env as by hand."""
+    rng = np.random.default_rng(10 + n_envs)
+    refs = [_reference(rng, T=int(t)) for t in rng.integers(20, 70, n_envs)]
+    ticks = rng.integers(-5, 80, n_envs)
+    torsos = [_torso(rng) for _ in refs]
+    P, R = np.array([t[0] for t in torsos]), np.array([t[1] for t in torsos])
+    batch = sample_flow_vector(FlowTargets.stack(refs), ticks, P, R)
+    assert batch.shape == (n_envs, FLOW_SIZE)
+    for n in range(n_envs):
+        expected = _flow_by_hand(refs[n], int(ticks[n]), P[n], R[n]).as_vector()
+        np.testing.assert_allclose(batch[n], expected, atol=1e-12, rtol=0)
+        np.testing.assert_array_equal(batch[n, -4:], expected[-4:])  # the last offset's flags, copied
+
+
+def test_one_reference_at_many_ticks_matches_one_tick_at_a_time():
+    """The plan's case (`flow_along`): one packed reference, a batch of ticks and torsos, bit for bit as one at a time."""
+    rng = np.random.default_rng(6)
+    ref = _reference(rng, T=90)
+    targets = FlowTargets.from_reference(ref)
+    ticks = np.arange(-3, 140)
+    torsos = [_torso(rng) for _ in ticks]
+    P, R = np.array([t[0] for t in torsos]), np.array([t[1] for t in torsos])
+    batch = sample_flow_vector(targets, ticks, P, R)
+    for i, tick in enumerate(ticks):
+        np.testing.assert_array_equal(batch[i], sample_flow_vector(targets, int(tick), P[i], R[i]))
+        if i % 20 == 0:
+            np.testing.assert_allclose(batch[i], _flow_by_hand(ref, int(tick), P[i], R[i]).as_vector(), atol=1e-12, rtol=0)
+    grid = sample_flow_vector(targets, ticks.reshape(11, 13), P.reshape(11, 13, 3), R.reshape(11, 13, 3, 3))
+    np.testing.assert_array_equal(grid.reshape(-1, FLOW_SIZE), batch)
+
+
 def test_vector_layout_round_trips_and_matches_the_frame_layout():
     rng = np.random.default_rng(5)
     v = rng.normal(size=(2, 3, FLOW_SIZE))
