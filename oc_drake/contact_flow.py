@@ -109,8 +109,8 @@ class ContactFlow:
 
 _POSITION_SELECT = np.repeat(np.arange(3 * NUM_BODIES) % 3 == 0, 3).astype(np.float64)
 """(45,) ones on the position entries of a frame's 45 body values (position, column 0, column 1 per body)."""
-_SAMPLE_BLOCK = 64
-"""Envs per block of the batched sampler: a block's frames (64 x 11 x 49 values, 276 kB) and vectors fit a core's L2 cache."""
+_SAMPLE_BLOCK = 32
+"""Envs per block of the batched sampler: a block's frames (32 x 11 x 49 values, 138 kB) and vectors stay in a core's L2 cache."""
 
 
 @dataclass(frozen=True)
