@@ -30,10 +30,14 @@ EXIT_TIMEOUT_S = 120.0
 
 
 def _start_run(out: Path) -> tuple[subprocess.Popen[bytes], Path]:
-    """`oc-drake run` of the kinematic carry in a subprocess (this worktree's code), its output to a file."""
+    """`oc-drake run` of the assisted carry in a subprocess (this worktree's code), its output to a file.
+
+    Assisted, not kinematic: the kinematic carry simulates its 55 s in about 1.6 s, so with the log's
+    256 KiB chunks (about 1.3 s simulated each) it can end before a signal reaches it.
+    """
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     output = out.parent / f"{out.name}.output.txt"
-    command = [sys.executable, "-m", "oc_drake.cli", "run", "--task", "carry-box", "--executor", "kinematic"]
+    command = [sys.executable, "-m", "oc_drake.cli", "run", "--task", "carry-box", "--executor", "assisted"]
     command += ["--seed", "0", "--out", str(out), "--no-progress"]
     with open(output, "wb") as sink:
         process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=sink, stderr=subprocess.STDOUT)
