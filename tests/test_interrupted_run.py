@@ -29,6 +29,15 @@ EXIT_TIMEOUT_S = 120.0
 """Longest wait for the subprocess to exit once signalled."""
 
 
+def _default_sigint() -> None:
+    """In the child: SIGINT back to its default action.
+
+    A test session started in the background (``make test &``, ``nohup``) ignores SIGINT, and a child
+    inherits that; a run started so is meant to ignore Ctrl-C, which is not what the test asks about.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_run(out: Path) -> tuple[subprocess.Popen[bytes], Path]:
     """`oc-drake run` of the assisted carry in a subprocess (this worktree's code), its output to a file.
 
@@ -40,7 +49,7 @@ def _start_run(out: Path) -> tuple[subprocess.Popen[bytes], Path]:
     command = [sys.executable, "-m", "oc_drake.cli", "run", "--task", "carry-box", "--executor", "assisted"]
     command += ["--seed", "0", "--out", str(out), "--no-progress"]
     with open(output, "wb") as sink:
-        process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=sink, stderr=subprocess.STDOUT)
+        process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=sink, stderr=subprocess.STDOUT, preexec_fn=_default_sigint)
     return process, output
 
 
