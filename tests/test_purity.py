@@ -28,6 +28,8 @@ PURE = (
     "oc_drake.observation",
     "oc_drake.plan",
     "oc_drake.policy.metadata",
+    "oc_drake.proto.run_log",
+    "oc_drake.proto.wire",
     "oc_drake.planning.anchors",
     "oc_drake.planning.goals",
     "oc_drake.planning.legs",

@@ -7,6 +7,6 @@
 - `train.env.reward`: the paper's reward table from the env's step (`PaperReward`).
 - `train.env.domain`: the paper's domain randomization as the env's hooks (`PaperRandomization`).
 - `train.env.assist`: the assist's pelvis wrench over a batch of worlds.
-- `train.env.amp`: the 41-value AMP frame.
+- `train.env.amp`: the 41-value AMP frame, its 10-frame windows, and the expert windows built from references.
 - `train.env.env`: `TrackingEnv`, an rsl-rl style vectorized env.
 """
