@@ -30,6 +30,7 @@ PURE = (
     "oc_drake.policy.metadata",
     "oc_drake.planning.anchors",
     "oc_drake.planning.goals",
+    "oc_drake.planning.landing",
     "oc_drake.planning.legs",
     "oc_drake.planning.locomotion",
     "oc_drake.planning.scenarios",
