@@ -8,7 +8,8 @@ Until CF-Track is trained, the ``assisted`` executor makes the physical closed l
    planned pose against gravity with the feet loaded as the plan's contacts say, and makes
    the hands squeeze the object they hold: each palm presses with the normal force that
    friction needs to carry the object's weight (times a safety factor) and lifts half of
-   it. These are torques the robot's own motors give; the G1's published gains are too soft
+   what of it the plan has off its support (`carried_fraction`: nothing where the object
+   rests, at the grasp and at the place). These are torques the robot's own motors give; the G1's published gains are too soft
    to hold a pose or a box without them (see `oc_drake.standing`, ``g1_facts.md``).
 2. **Pelvis wrench ("marionette").** A spring-damper force and torque on the pelvis toward
    the planned pelvis pose, each clipped to a bound. This is the assist: no robot has it.
@@ -150,6 +151,28 @@ class AssistCommand:
     grasped: str | None
 
 
+LIFT_RAMP_M = 0.02
+"""The hands lift all of a held object's weight once the plan has it this far above where it rests, m (`carried_fraction`)."""
+
+
+def carried_fraction(ref: Reference, k: int, index: int) -> float:
+    """The share of object ``index``'s weight the hands carry at frame ``k`` of a plan in which both hands hold it, in [0, 1].
+
+    Where it rests is its planned height where the hands take it and where they let it go (the
+    ends of the run of frames with both hands on that contains ``k``): nothing on its support,
+    all of it from `LIFT_RAMP_M` above either, linear between: the hands push up no weight that
+    the support carries (docs/closed_loop.md has the carry-box runs with and without it).
+    """
+    on = ref.contacts[:, 0] & ref.contacts[:, 1]
+    off = np.flatnonzero(~on)
+    before, after = off[off < k], off[off > k]
+    first = int(before[-1]) + 1 if before.size else 0
+    last = int(after[0]) - 1 if after.size else ref.num_frames - 1
+    z = ref.object_poses[:, index, 2]
+    above = min(float(z[k] - z[first]), float(z[k] - z[last]))
+    return float(np.clip(above / LIFT_RAMP_M, 0.0, 1.0))
+
+
 def _clip_norm(v: FloatArray, bound: float) -> FloatArray:
     n = sqrt(float(np.dot(v, v)))  # what np.linalg.norm computes for a vector
     return v * (bound / n) if n > bound else v
@@ -221,6 +244,9 @@ class AssistedController:
             n = palms[1] - palms[0]
             n[2] = 0.0
             n /= max(float(np.linalg.norm(n)), 1e-9)
+            # The hands lift the weight the plan has off its support: none where it rests (the grasp
+            # and the place), all of it from `LIFT_RAMP_M` above.
+            mass *= carried_fraction(ref, k, ref.object_names.index(grasped))
             lift = np.array([0.0, 0.0, mass * G / 2.0])
             # The forces of the object on the hands: it pushes each palm outwards and pulls it down.
             forces.append((1, palms[0], -(normal * n + lift)))

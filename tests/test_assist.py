@@ -193,3 +193,48 @@ def test_the_assist_core_imports_no_simulator() -> None:
     code = "import sys, oc_drake.assist\nprint(','.join(m for m in ('pydrake', 'mujoco', 'torch') if m in sys.modules))"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.strip() == ""
+
+
+def test_the_hands_lift_only_the_weight_the_plan_has_off_its_support() -> None:
+    """Grasped at rest, lifted 5 cm, put down at rest: no lift, the whole weight from 2 cm up, none again at the place."""
+    from oc_drake.assist import LIFT_RAMP_M, carried_fraction
+
+    q = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
+    pose = mass_model().pose(np.array([0.0, 0.0, 0.76]), yaw_quaternion(0.0), q)
+    between = (pose.tracked_p[1] + pose.tracked_p[2]) / 2
+
+    def at(z: float) -> Keyframe:
+        return Keyframe(np.array([0.0, 0.0, 0.76]), yaw_quaternion(0.0), q, np.array([[*between[:2], z, 1.0, 0.0, 0.0, 0.0]]))
+
+    start = at(0.9)
+    phases = [Phase("grasp", at(0.9), (True, True, True, True)), Phase("lift", at(0.95), (True, True, True, True)),
+              Phase("place", at(0.9), (True, True, True, True)), Phase("off", at(0.9), (False, False, True, True))]  # fmt: skip
+    ref = build_reference(start, phases, object_names=("box",))
+    z = ref.object_poses[:, 0, 2]
+    held = np.flatnonzero(ref.contacts[:, 0] & ref.contacts[:, 1])
+    fractions = np.array([carried_fraction(ref, int(k), 0) for k in held])
+    expected = np.clip((z[held] - 0.9) / LIFT_RAMP_M, 0.0, 1.0)  # rest is 0.9 m at both ends here
+    np.testing.assert_allclose(fractions, expected, atol=1e-12)
+    assert fractions[0] == 0.0 and fractions[-1] == 0.0 and fractions.max() == 1.0
+    controller = AssistedController({"box": 2.0}, {"box": 0.8})
+    top = int(held[np.argmax(z[held])])
+    rest, lifted = controller(ref, int(held[0])), controller(ref, top)
+    assert rest.grasped == lifted.grasped == "box"
+    np.testing.assert_array_equal(rest.squeeze, lifted.squeeze)  # the squeeze does not depend on it
+    # The lift shows in the shoulders: the arms hold up the box's weight only when lifted.
+    shoulder = g1.JOINT_INDEX["left_shoulder_pitch_joint"]
+    assert abs(lifted.feedforward[shoulder] - rest.feedforward[shoulder]) > 0.5
+
+
+def test_an_object_carried_from_one_height_to_another_rests_at_both() -> None:
+    from oc_drake.assist import carried_fraction
+
+    q = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
+    box = lambda z: np.array([[0.3, 0.0, z, 1.0, 0.0, 0.0, 0.0]])  # noqa: E731
+    start = Keyframe(np.array([0.0, 0.0, 0.76]), yaw_quaternion(0.0), q, box(0.2))
+    phases = [Phase("up", Keyframe(start.pelvis_position, start.pelvis_quaternion, q, box(0.9)), (True, True, True, True)),
+              Phase("down", Keyframe(start.pelvis_position, start.pelvis_quaternion, q, box(0.6)), (True, True, True, True))]  # fmt: skip
+    ref = build_reference(start, phases, object_names=("box",))
+    assert carried_fraction(ref, 0, 0) == 0.0  # on the floor where it was taken
+    assert carried_fraction(ref, ref.num_frames - 1, 0) == 0.0  # on the table where it is let go
+    assert carried_fraction(ref, int(np.argmax(ref.object_poses[:, 0, 2])), 0) == 1.0
