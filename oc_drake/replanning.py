@@ -14,8 +14,13 @@ current `Plan` and the `CfGenStatus` and hands them back at every tick.
   2. a plan failed a moment ago: the current plan is kept until ``status.retry_tick``;
   3. the plan's last frame is reached: the next stage (``next``), or the stand-up (``task complete``);
   4. the monitor requests a replan, later than the plan's first tick (``replan: monitor request``);
-  5. a phase ends with an object more than ``phase_check_deviation`` from its prediction
-     (``replan: object off-plan after <phase>``); within the limit, the new phase is only noted.
+  5. a phase ends: where the hands are about to let go of the object (the plan's hand flags
+     turn off) and the planner judges where it would land (`StagePlanner.lands_off_target`), an
+     object that would land off its target has its stage planned again from here (``refine``,
+     at most `MAX_REFINEMENTS` times a stage) and one that would land on it is let go, however
+     far it hangs from its predicted pose; elsewhere, an object more than ``phase_check_deviation``
+     from its prediction replans (``replan: object off-plan after <phase>``); else the new phase
+     is only noted.
 
   A `PlanningError` in 3 to 5 keeps the current plan, counts the failure, and moves the retry
   tick `REPLAN_RETRY_TICKS` ahead. When even the stand-up cannot be planned, the robot holds where
@@ -42,6 +47,8 @@ PHASE_CHECK_YAW_WEIGHT = 0.25
 """The phase-boundary check's yaw weight (m per rad of yaw error, `oc_drake.monitor.object_deviation`)."""
 REPLAN_RETRY_TICKS = 25
 """Ticks (0.5 s) to wait after a replan fails before trying again (a CF-Gen plan costs about 0.2 s of wall time)."""
+MAX_REFINEMENTS = 4
+"""How many times a stage whose object would land off its target is planned again before the hands let go (``refine``)."""
 
 
 @dataclass(frozen=True)
@@ -57,6 +64,8 @@ class CfGenStatus:
         failed_plans: how many replans (or next-stage plans) raised `PlanningError`; the
             current plan is kept and the planner tries again `REPLAN_RETRY_TICKS` later.
         retry_tick: the first tick at which a failed plan may be tried again.
+        refinements: how many times the current stage was planned again because its object
+            would land off its target (``refine``); back to 0 when another stage is planned.
     """
 
     stage: int = 0
@@ -66,6 +75,7 @@ class CfGenStatus:
     events: tuple[tuple[int, str], ...] = ()
     failed_plans: int = 0
     retry_tick: int = -1
+    refinements: int = 0
 
     @property
     def done(self) -> bool:
@@ -111,6 +121,13 @@ class StagePlanner(Protocol):
 
     def current_stage(self, objects: ObjectStates, reached: int, /) -> int | None:
         """The first stage that counts and is not complete, or ``None`` when the task is done."""
+        ...
+
+    def lands_off_target(self, index: int, objects: ObjectStates, /) -> bool | None:
+        """Whether stage ``index``'s object, let go now, would land farther off its target than the planner aims for.
+
+        ``None`` where the planner does not judge it (not a placement it models).
+        """
         ...
 
     def plan_stage(self, index: int, robot: RobotState, objects: ObjectStates, /, *, replan: bool = False) -> Reference:
@@ -207,7 +224,15 @@ class Replanner:
             elif replan_requested and tick > plan.start_tick:
                 new, status = self._start_stage(tick, state, objects, status, "replan: monitor request", replan=True)
             elif phase != status.last_phase and frame > 0:
-                if self._off_plan(ref, frame, objects):
+                releasing = bool(ref.contacts[frame - 1, :2].any() and not ref.contacts[frame, :2].any())
+                landing = self.planner.lands_off_target(status.stage, objects) if releasing else None
+                if landing is not None:
+                    if landing and status.refinements < MAX_REFINEMENTS:
+                        reason = f"would land off target after {status.last_phase}"
+                        new, status = self._refine(tick, state, objects, status, reason)
+                    else:
+                        status = replace(status, last_phase=phase)
+                elif self._off_plan(ref, frame, objects):
                     reason = f"replan: object off-plan after {status.last_phase}"
                     new, status = self._start_stage(tick, state, objects, status, reason, replan=True)
                 else:
@@ -227,6 +252,21 @@ class Replanner:
         observed = np.array([objects.pose(n) for n in ref.object_names])
         deviation = object_deviation(observed, predicted, PHASE_CHECK_YAW_WEIGHT)
         return float(np.max(deviation)) > self.phase_check_deviation
+
+    def _refine(
+        self, tick: int, robot: RobotState, objects: ObjectStates, status: CfGenStatus, why: str
+    ) -> tuple[Plan, CfGenStatus]:
+        """The current stage replanned from here to place its object on target (``refine: <why>``); raises `PlanningError`."""
+        stage = status.stage
+        reference = self.planner.plan_stage(stage, robot, objects, replan=True)
+        described = self.planner.task.stages[stage]
+        status = replace(
+            status,
+            refinements=status.refinements + 1,
+            last_phase=reference.phase_name(0),
+            events=status.events + ((tick, f"refine: {why}: stage {stage} ({described.skill} {described.object})"),),
+        )
+        return Plan(reference, tick), status
 
     def _start_stage(
         self, tick: int, robot: RobotState, objects: ObjectStates, status: CfGenStatus, reason: str, *, replan: bool
@@ -248,6 +288,7 @@ class Replanner:
         status = replace(
             status,
             stage=stage,
+            refinements=status.refinements if stage == status.stage else 0,
             reached=max(status.reached, stage),
             replans=status.replans + (1 if replan else 0),
             last_phase=reference.phase_name(0),

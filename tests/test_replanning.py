@@ -12,8 +12,9 @@ import pytest
 
 from oc_drake.errors import PlanningError
 from oc_drake.observation import body_poses_from_state
+from oc_drake.plan import Plan
 from oc_drake.reference import Reference, reference_from_arrays
-from oc_drake.replanning import PHASE_CHECK_DEVIATION, REPLAN_RETRY_TICKS, CfGenStatus, Replanner
+from oc_drake.replanning import MAX_REFINEMENTS, PHASE_CHECK_DEVIATION, REPLAN_RETRY_TICKS, CfGenStatus, Replanner
 from oc_drake.state import ObjectStates, RobotSnapshot, RobotState
 
 BOX = np.array([0.6, 0.0, 0.4, 1.0, 0.0, 0.0, 0.0])
@@ -41,6 +42,7 @@ class FakePlanner:
         current: what `current_stage` returns (``None``: the task is done).
         fail_plans: when set, `plan_stage` raises `PlanningError` with this message.
         fail_stand_up: when set, `stand_up` raises `PlanningError` with this message.
+        landings: what `lands_off_target` says per stage (True: off target; absent: not judged).
         calls: every call, in order.
     """
 
@@ -50,11 +52,16 @@ class FakePlanner:
         self.current: int | None = 0
         self.fail_plans: str | None = None
         self.fail_stand_up: str | None = None
+        self.landings: dict[int, bool] = {}
         self.calls: list[tuple] = []
 
     def current_stage(self, objects: ObjectStates, reached: int, /) -> int | None:
         self.calls.append(("current_stage", reached))
         return self.current
+
+    def lands_off_target(self, index: int, objects: ObjectStates, /) -> bool | None:
+        self.calls.append(("lands_off_target", index))
+        return self.landings.get(index)
 
     def plan_stage(self, index: int, robot: RobotState, objects: ObjectStates, /, *, replan: bool = False) -> Reference:
         self.calls.append(("plan_stage", index, replan, robot))
@@ -73,13 +80,18 @@ class FakePlanner:
         return [c[1:3] for c in self.calls if c[0] == "plan_stage"]
 
 
-def _stage_reference(robot: RobotState, stage: int, phases=(("approach", APPROACH_FRAMES), ("lift", FRAMES - APPROACH_FRAMES))):
+def _stage_reference(
+    robot: RobotState, stage: int, phases=(("approach", APPROACH_FRAMES), ("lift", FRAMES - APPROACH_FRAMES)), hands_on=()
+):
+    """A still reference of ``phases`` (name, frames); the hands flagged on during the phases named in ``hands_on``."""
     T = sum(n for _, n in phases)
+    contacts = np.tile([False, False, True, True], (T, 1))
+    contacts[:, :2] = np.repeat([name in hands_on for name, _ in phases], [n for _, n in phases])[:, None]
     return reference_from_arrays(
         pelvis_position=np.tile(robot.base_position, (T, 1)),
         pelvis_quaternion=np.tile(robot.base_quaternion, (T, 1)),
         joint_positions=np.tile(robot.joint_positions, (T, 1)),
-        contacts=np.tile([False, False, True, True], (T, 1)),
+        contacts=contacts,
         object_poses=np.tile(BOX, (T, 1, 1)),
         object_names=("box",),
         phase=np.repeat(np.arange(len(phases)), [n for _, n in phases]),
@@ -177,6 +189,89 @@ def test_the_plan_end_plans_the_next_stage(started, fake):
         events=((0, "plan: stage 0 (carry-box box)"), (FRAMES - 1, "next: stage 1 (push-box box)")),
     )
     assert fake.planned() == [(1, False)] and fake.calls[0] == ("current_stage", 0)
+
+
+@pytest.fixture
+def placing(fake):
+    """A replanner and a plan of stage 0 whose hands hold the object through crouch_place (ticks 0 to 4) and let go in recover."""
+    core = Replanner(planner=fake)
+    reference = _stage_reference(ROBOT, 0, (("crouch_place", 5), ("recover", 5)), hands_on=("crouch_place",))
+    plan = Plan(reference, 0)
+    status = CfGenStatus(stage=0, last_phase="crouch_place", events=((0, "plan: stage 0 (carry-box box)"),))
+    return core, plan, status
+
+
+def test_an_object_that_would_land_off_target_is_placed_again_before_the_hands_let_go(placing, fake):
+    core, plan, status = placing
+    fake.landings = {0: True}
+    new, after = core.step(5, plan, status, SNAPSHOT, _objects(), False)  # recover's first frame: the hands let go
+    assert new is not None and new.start_tick == 5 and fake.planned() == [(0, True)]  # from the held state
+    assert after == replace(
+        status,
+        refinements=1,
+        last_phase="approach",  # the new plan's first phase
+        events=status.events + ((5, "refine: would land off target after crouch_place: stage 0 (carry-box box)"),),
+    )
+    assert after.replans == 0
+
+
+def test_the_landing_is_judged_only_where_the_hands_let_go_and_within_the_refinements(placing, fake):
+    core, plan, status = placing
+    fake.landings = {0: True}
+    # A phase boundary where the hands stay on: only noted.
+    held = _stage_reference(ROBOT, 0, (("transport", 5), ("crouch_place", 5)), hands_on=("transport", "crouch_place"))
+    transport = replace(status, last_phase="transport")
+    assert core.step(5, Plan(held, 0), transport, SNAPSHOT, _objects(), False) == (
+        None,
+        replace(status, last_phase="crouch_place"),
+    )
+    # Refined enough already: the hands let go.
+    spent = replace(status, refinements=MAX_REFINEMENTS)
+    assert core.step(5, plan, spent, SNAPSHOT, _objects(), False) == (None, replace(spent, last_phase="recover"))
+    # Landing on target: let go.
+    fake.landings = {0: False}
+    assert core.step(5, plan, status, SNAPSHOT, _objects(), False) == (None, replace(status, last_phase="recover"))
+    assert fake.planned() == [] and [c for c in fake.calls if c[0] == "lands_off_target"] == [("lands_off_target", 0)] * 2
+
+
+def test_refinements_count_per_stage(placing, fake):
+    core, plan, status = placing
+    fake.landings = {0: True}
+    _, refined = core.step(5, plan, status, SNAPSHOT, _objects(), False)
+    assert refined.refinements == 1 and refined.stage == 0
+    end = _stage_reference(ROBOT, 0, (("recover", 3),))
+    _, again = core.step(2, Plan(end, 0), refined, SNAPSHOT, _objects(), False)  # the same stage planned again: kept
+    assert again.refinements == 1 and again.events[-1] == (2, "next: stage 0 (carry-box box)")
+    fake.current = 1
+    _, other = core.step(2, Plan(end, 0), refined, SNAPSHOT, _objects(), False)
+    assert other.stage == 1 and other.refinements == 0
+
+
+def test_a_refinement_that_cannot_be_planned_lets_go(placing, fake):
+    core, plan, status = placing
+    fake.landings = {0: True}
+    fake.fail_plans = "carry-box: phase transport: IK missed its hands targets by 1.0 cm"
+    new, after = core.step(5, plan, status, SNAPSHOT, _objects(), False)
+    assert new is None  # the plan goes on: the hands let go
+    assert after == replace(
+        status,
+        failed_plans=1,
+        retry_tick=5 + REPLAN_RETRY_TICKS,
+        last_phase="recover",
+        events=status.events + ((5, "plan failed: carry-box: phase transport: IK missed its hands targets by 1.0 cm"),),
+    )
+
+
+def test_a_judged_landing_outranks_the_phase_check(placing, fake):
+    """Hung 30 cm from its predicted pose but landing on the target: let go; not judged: the phase check replans."""
+    core, plan, status = placing
+    fake.landings = {0: False}
+    assert core.step(5, plan, status, SNAPSHOT, _objects(dx=0.3), False) == (None, replace(status, last_phase="recover"))
+    fake.landings = {}
+    new, after = core.step(5, plan, status, SNAPSHOT, _objects(dx=0.3), False)
+    assert after.replans == 1 and after.refinements == 0
+    assert after.events[-1] == (5, "replan: object off-plan after crouch_place: stage 0 (carry-box box)")
+    assert fake.planned() == [(0, True)]
 
 
 def test_a_stage_planned_again_keeps_the_furthest_stage_reached(started, fake):

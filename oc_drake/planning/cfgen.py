@@ -108,13 +108,26 @@ class CfGen:
     def replan(self, robot: RobotState, objects: ObjectStates, goal: Goal, *, stage: int = 0) -> Reference:
         """A new plan from any state mid-skill.
 
-        A carried object (held between the hands, off its support) is carried on to the goal;
-        anything else (dropped, displaced, not yet reached) is planned from the start of the
-        template, from where the robot stands now.
+        A box being put down near its target, the hands still on it (`SkillPhases.placing`), is
+        put down again so that it lands on the target (`SkillPhases.replace_held`; a
+        `PlanningError` when that is out of the hands' reach: the replanner then lets it go); a carried
+        object (held between the hands, off its support) is carried on to the goal; anything else
+        (dropped, displaced, not yet reached) is planned from the start of the template, from
+        where the robot stands now.
         """
         obj = self._check_goal(goal, objects)
         self._check_distances(robot, objects, goal)
         goal = replace(goal, support_top=self.support_height(goal, objects))
+        if self.skills.placing(robot, obj, goal):
+
+            def place_again(r: RobotState, o: ObjectStates, g: Goal) -> Reference:
+                start = Keyframe(
+                    r.base_position.copy(), r.base_quaternion.copy(), r.joint_positions.copy(), o.pose(g.object)[None].copy()
+                )
+                phases = self.skills.replace_held(start, self._geometry(g, o), g)
+                return build_reference(start, phases, limits=self.config.limits, object_names=(g.object,), stage=stage)
+
+            return self._in_local_frame(robot, objects, goal, place_again)
         if goal.skill in ("carry-box", "relocate-ball") and self.skills.holding(robot, obj):
 
             def carry_on(r: RobotState, o: ObjectStates, g: Goal) -> Reference:

@@ -15,6 +15,7 @@ about that corner by its weight onto a face.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from itertools import product
 
@@ -84,4 +85,35 @@ def landing_pose(pose: ArrayLike, half_extents: ArrayLike, support_top: ArrayLik
     return np.concatenate([centre, rotation_to_quat(Q @ R)], axis=-1)
 
 
-__all__: Sequence[str] = ("box_corners", "landing_pose")
+BALANCE_MARGIN = math.radians(4)
+"""A box whose centre lies within this angle of straight above the edge (or corner) it stands on balances on it (`balancing`), rad."""
+EDGE_TOLERANCE = 0.01
+"""Two lowest corners within this of each other in height make the edge a box stands on, m (`balancing`)."""
+
+
+def balancing(pose: ArrayLike, half_extents: ArrayLike) -> NDArray[np.bool_]:
+    """(...) whether boxes at ``pose`` (..., 7), stood on their lowest edge or corner, balance there: which way they fall is a toss-up.
+
+    Their centre lies within `BALANCE_MARGIN` of straight above it (a box turned about an edge by
+    ``atan(half depth / half height)``). The pivot is the edge between the two lowest corners
+    when those lie within `EDGE_TOLERANCE` of each other in height (the centre's offset along that
+    edge does not tip the box), else the lowest corner.
+    """
+    pose = np.asarray(pose, dtype=np.float64)
+    corners = box_corners(pose, half_extents)
+    order = np.argsort(corners[..., 2], axis=-1)
+    lowest = np.take_along_axis(corners, order[..., :1, None], -2)[..., 0, :]
+    second = np.take_along_axis(corners, order[..., 1:2, None], -2)[..., 0, :]
+    # The two lowest corners of a box are always joined by an edge, unless two opposite corners of
+    # a face tie (a box turned about a face diagonal): then it stands on a corner either way.
+    on_edge = (second[..., 2] - lowest[..., 2] < EDGE_TOLERANCE) & (
+        np.sum(_SIGNS[order[..., 0]] != _SIGNS[order[..., 1]], axis=-1) == 1
+    )
+    edge = second - lowest
+    axis = edge / np.maximum(np.linalg.norm(edge, axis=-1, keepdims=True), 1e-12)
+    lever = pose[..., :3] - lowest
+    across = lever - np.where(on_edge[..., None], np.einsum("...i,...i->...", lever, axis)[..., None] * axis, 0.0)
+    return np.asarray(np.arctan2(np.linalg.norm(across[..., :2], axis=-1), across[..., 2]) < BALANCE_MARGIN)
+
+
+__all__: Sequence[str] = ("BALANCE_MARGIN", "EDGE_TOLERANCE", "balancing", "box_corners", "landing_pose")

@@ -7,7 +7,9 @@ two-handed, standing and foot keyframes from a shared `KeyframeBuilder` (`keyfra
 in the robot's local frame and times the phases into a `Reference`.
 
 - carry-box, relocate-ball: `carry` (approach, crouch_grasp, lift), then `transport_and_place`
-  (transport, crouch_place, recover); `carry_from_held` carries on from a held object.
+  (transport, crouch_place, recover); `carry_from_held` carries on from a held object;
+  `replace_held` puts a box held low over its support down again so that it lands on the target
+  (`placing`, `landing.landing_pose`).
 - push-suitcase: `push`; slide-box: `slide`; kick-ball: `kick`.
 - `approach` walks to a stance, through a `waypoint` beside the object when it stands in the way;
   `let_go` backs the palms off an object before a stand-up.
@@ -23,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from oc_drake.errors import PlanningError
+from oc_drake.models import g1
 from oc_drake.models.scene import SceneSpec
 from oc_drake.planning.anchors import (
     PRE_GRASP_CLEARANCE,
@@ -39,10 +42,11 @@ from oc_drake.planning.anchors import (
 )
 from oc_drake.planning.goals import HANDS_OFF, HANDS_ON, CfGenConfig, Goal
 from oc_drake.planning.keyframes import KeyframeBuilder
+from oc_drake.planning.landing import box_corners, landing_pose
 from oc_drake.planning.locomotion import Stance, walk_phases
 from oc_drake.planning.supports import clear_of_support, support_height, support_under
 from oc_drake.reference import Keyframe, Phase
-from oc_drake.spatial import wrap_angle, yaw_of_quat, yaw_quaternion, yaw_rotation
+from oc_drake.spatial import rotation_to_quat, wrap_angle, yaw_of_quat, yaw_quaternion, yaw_rotation
 from oc_drake.state import RobotState
 
 FloatArray = NDArray[np.float64]
@@ -55,6 +59,20 @@ HANDS_AT_OBJECT = 0.1
 """The hands' midpoint within this much (m) beyond an object's largest half extent from its centre: the hands are at it."""
 MAX_GRASP_HEIGHT = 1.25
 """Highest palm target the G1 can reach, m; above it a plan is refused before any IK."""
+PLACE_AGAIN_MAX_DISTANCE = 0.25
+"""A box held low over its support is put down again (`SkillPhases.replace_held`) when it would land at most this far off its target, m."""
+PLACE_AGAIN_CLEARANCE = 0.02
+"""How high `SkillPhases.replace_held` raises a held box off its support before moving it, m (free of its friction)."""
+PLACING_BELOW = 0.02
+"""... with its lowest corner at most this far below the support's top (contact penetration), m."""
+PLACING_HEIGHT = 0.10
+"""A gripped box whose lowest corner is at most this high above its goal's support is being put down (`SkillPhases.placing`), m."""
+DRAG_STEP = 0.04
+"""`SkillPhases.replace_held` keyframes a move every this much, m (the palms stay within a few mm of their height).
+
+The joints are interpolated between keyframes: over a single 10 cm one the palms arc by 2 cm."""
+GRIP_SLACK = 0.03
+"""The palms grip a box when they are at most this much farther apart than touching both faces, m."""
 
 
 class SkillPhases:
@@ -246,6 +264,96 @@ class SkillPhases:
         phases += [Phase("recover", release, HANDS_OFF), Phase("recover", stand, HANDS_OFF)]
         return phases
 
+    def placing(self, robot: RobotState, obj: ObjectGeometry, goal: Goal) -> bool:
+        """Whether the hands grip a carry-box goal's box low over its support, within `PLACE_AGAIN_MAX_DISTANCE` of landing on the target.
+
+        Low: its lowest corner at most `PLACING_HEIGHT` above the support (a box hung tilted and
+        put down stands on an edge); it lands where `landing.landing_pose` says, were it let go
+        now. This is the state `replace_held` plans from: a place about to be let go.
+        """
+        if goal.skill != "carry-box" or obj.kind != "box" or not self.gripping(robot, obj):
+            return False
+        pose = np.concatenate([obj.position, rotation_to_quat(obj.rotation)])
+        support = support_height(self.scene, goal)
+        if not -PLACING_BELOW <= float(box_corners(pose, obj.half_extents)[:, 2].min()) - support <= PLACING_HEIGHT:
+            return False
+        landed = landing_pose(pose, obj.half_extents, support)
+        return float(np.linalg.norm(np.asarray(goal.position[:2], dtype=float) - landed[:2])) <= PLACE_AGAIN_MAX_DISTANCE
+
+    def gripping(self, robot: RobotState, obj: ObjectGeometry) -> bool:
+        """Whether the palms stand at the object's faces, one on each side (touching them, or pressed in)."""
+        p, R = self.keyframes.hands_fk(robot.base_position, robot.base_quaternion, robot.joint_positions)
+        palms = [p[h] + R[h] @ g1.HAND_PALM_POINT[b] for h, b in enumerate((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))]
+        local = np.array([obj.rotation.T @ (palm - obj.position) for palm in palms])  # (2, 3) in the box frame
+        axis = int(np.argmax(np.abs(local[0, :2] - local[1, :2])))  # the box axis across the palms
+        span = abs(float(local[0, axis] - local[1, axis]))
+        width = 2.0 * float(obj.half_extents[axis])
+        inside = np.all(np.abs(local[:, 1 - axis]) <= obj.half_extents[1 - axis]) and np.all(
+            np.abs(local[:, 2]) <= obj.half_extents[2]
+        )
+        return bool(inside) and width < span <= width + 2.0 * g1.HAND_SPHERE_RADIUS + GRIP_SLACK
+
+    def replace_held(self, start: Keyframe, obj: ObjectGeometry, goal: Goal) -> list[Phase]:
+        """carry-box from a `placing` state, the hands alone: lift, transport, crouch_place, recover, so that the box lands on the target.
+
+        Where it would land were it let go now is `landing.landing_pose`; the box is moved by the
+        target minus that. Held the same way (the palms still squeezing, aimed `SQUEEZE_DEPTH` into
+        the faces, as `carry_from_held`), it hangs as it hung and lands moved by as much. The palms
+        raise it `PLACE_AGAIN_CLEARANCE`, move it over (a keyframe every `DRAG_STEP`) with the feet
+        where they are, and lower it until its lowest corner touches the support again. When the
+        whole move is out of the hands' reach, half of it (the replanner judges the landing again
+        before letting go).
+
+        Raises:
+            PlanningError: not even half the move is within reach.
+        """
+        kf = self.keyframes
+        yaw = float(yaw_of_quat(start.pelvis_quaternion))
+        at = kf.anchor_at_palms(start, yaw, kf.tangents(start))
+        n = at.right_normal
+        held = replace(at, left_palm=at.left_palm - SQUEEZE_DEPTH * n, right_palm=at.right_palm + SQUEEZE_DEPTH * n)
+        pose = start.object_poses[0]
+        support = support_height(self.scene, goal)
+        landed = landing_pose(pose, obj.half_extents, support)
+        shift = np.asarray(goal.position[:2], dtype=float) - landed[:2]
+        drop = support - float(box_corners(pose, obj.half_extents)[:, 2].min())
+        error: PlanningError | None = None
+        for fraction in (1.0, 0.5):
+            try:
+                return self._move_held(start, yaw, held, pose, fraction * shift, drop, landed, skill=goal.skill)
+            except PlanningError as e:
+                error = error or e
+        assert error is not None
+        raise error
+
+    def _move_held(
+        self, start: Keyframe, yaw: float, held: HandAnchor, pose: FloatArray, shift: FloatArray, drop: float,
+        landed: FloatArray, *, skill: str,
+    ) -> list[Phase]:  # fmt: skip
+        """`replace_held`'s phases for a (2,) ``shift`` (m), the palms ending ``drop`` (m) above where they start."""
+        kf = self.keyframes
+        phases: list[Phase] = []
+        guess = start
+        hands = held
+        steps = max(1, math.ceil(float(np.linalg.norm(shift)) / DRAG_STEP))
+        moves = [("transport", np.array([*(shift * (i + 1) / steps), PLACE_AGAIN_CLEARANCE])) for i in range(steps)]
+        for name, offset in (
+            ("lift", np.array([0.0, 0.0, PLACE_AGAIN_CLEARANCE])),
+            *moves,
+            ("crouch_place", np.array([*shift, drop])),
+        ):
+            hands = replace(held, left_palm=held.left_palm + offset, right_palm=held.right_palm + offset)
+            box = np.concatenate([pose[:3] + offset, pose[3:]])
+            guess = kf.hands_keyframe(
+                guess, yaw, hands, skill=skill, phase=name, object_pose=box, alternatives=[start], roll_optional=True,
+                balanced=True,
+            )  # fmt: skip
+            phases.append(Phase(name, guess, HANDS_ON))
+        placed = np.concatenate([landed[:2] + shift, landed[2:]])
+        release = kf.release_keyframe(guess, yaw, hands, skill=skill, object_pose=placed)
+        stand = kf.stand_keyframe(release, skill=skill, phase="recover", object_pose=placed)
+        return [*phases, Phase("recover", release, HANDS_OFF), Phase("recover", stand, HANDS_OFF)]
+
     def holding(self, robot: RobotState, obj: ObjectGeometry) -> bool:
         """Whether the object sits between the hands, off the floor (what a replan carries on from)."""
         p, _ = self.keyframes.hands_fk(robot.base_position, robot.base_quaternion, robot.joint_positions)
@@ -253,7 +361,11 @@ class SkillPhases:
         return at_object(p.mean(axis=0), obj) and lifted
 
     def carry_from_held(self, start: Keyframe, obj: ObjectGeometry, goal: Goal) -> list[Phase]:
-        """A carry on from an object held between the palms: the squeeze re-aimed, then `transport_and_place`."""
+        """A carry on from an object held between the palms: the squeeze re-aimed, then `transport_and_place`.
+
+        The place is planned from the object as it hangs in the hands: a box so that it lands on the
+        target (`landing_offset`), a ball with its centre there.
+        """
         kf = self.keyframes
         yaw = float(yaw_of_quat(start.pelvis_quaternion))
         at = kf.anchor_at_palms(start, yaw, None if obj.kind == "ball" else kf.tangents(start))
@@ -262,7 +374,10 @@ class SkillPhases:
         # as the grasp did, or the replanned carry holds the object by feedforward alone.
         left, right = at.left_palm - SQUEEZE_DEPTH * n, at.right_palm + SQUEEZE_DEPTH * n
         held = replace(at, left_palm=left, right_palm=right)
-        rel = start.object_poses[0, :3] - (left + right) / 2
+        if obj.kind == "box":
+            rel = self.landing_offset(start.object_poses[0], obj, goal, (left + right) / 2)
+        else:
+            rel = start.object_poses[0, :3] - (left + right) / 2
         try:
             regrip = kf.hands_keyframe(
                 start, yaw, held, skill=goal.skill, phase="transport", object_pose=start.object_poses[0], upright=True,
@@ -274,6 +389,19 @@ class SkillPhases:
             return self.transport_and_place(start, obj, goal, replace(held, left_palm=left + SQUEEZE_DEPTH * n,
                                             right_palm=right - SQUEEZE_DEPTH * n), rel)  # fmt: skip
         return [Phase("transport", regrip, HANDS_ON), *self.transport_and_place(regrip, obj, goal, held, rel)]
+
+    def landing_offset(self, pose: FloatArray, obj: ObjectGeometry, goal: Goal, palms: FloatArray) -> FloatArray:
+        """(3,) where a box held at ``pose`` lands, relative to the (3,) ``palms`` midpoint holding it, m: `transport_and_place`'s ``rel``.
+
+        In x, y: its `landing.landing_pose` on the goal's support minus the palms'. In z: its centre
+        at rest (half its height above the support) minus the palms' height when its lowest corner
+        touches the support. Placed from it, the box is put down at that height, the palms over
+        the target minus the x, y part, and lands on the target. A level box: its centre minus the palms.
+        """
+        support = support_height(self.scene, goal)
+        landed = landing_pose(pose, obj.half_extents, support)
+        lowest = float(box_corners(pose, obj.half_extents)[:, 2].min())
+        return np.array([*(landed[:2] - palms[:2]), obj.height / 2 - (float(palms[2]) - lowest)])
 
     def let_go(self, start: Keyframe, object_name: str) -> list[Phase]:
         """A release before standing up when the palms are still at the object (none otherwise, or if out of reach).
@@ -461,6 +589,8 @@ __all__: Sequence[str] = (
     "HANDS_AT_OBJECT",
     "LIFT_CLEARANCE",
     "MAX_GRASP_HEIGHT",
+    "PLACE_AGAIN_CLEARANCE",
+    "PLACE_AGAIN_MAX_DISTANCE",
     "SkillPhases",
     "at_object",
 )

@@ -101,6 +101,10 @@ class LocomotionPlanner:
         """The task's one stage, 0: never complete by the objects (see the class docstring)."""
         return 0
 
+    def lands_off_target(self, index: int, objects: ObjectStates) -> bool | None:
+        """Not judged (``None``): a locomotion task places no object."""
+        return None
+
     def plan_stage(self, index: int, robot: RobotState, objects: ObjectStates, *, replan: bool = False) -> Reference:
         """The stand's hold, or the walk to the goal and its hold, from ``robot`` as it is now.
 

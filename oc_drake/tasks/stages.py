@@ -10,6 +10,10 @@ Completion is defined here, in one place, and in ``docs/tasks.md``:
   target has a yaw, its heading within 15 degrees of it (a box's heading modulo 90 degrees).
 - push-suitcase, slide-box, kick-ball: the object's centre within the target's radius in x, y.
 
+Before a carry-box box is let go, `StageMachine.lands_off_target` says whether it would land
+more than `PLACE_PRECISION_M` from its target's centre (`oc_drake.planning.landing`); the replanner
+then places it again (`oc_drake.replanning`), aiming at the centre, not the rim.
+
 A task succeeds (`task_success`) when every stage is complete at once, every task object is at
 rest (its mean speed over the last 0.5 s below 5 cm/s and 0.5 rad/s) and the robot is upright (pelvis above 0.45 m, tilted
 less than 30 degrees). `StageMachine.current_stage` is the first
@@ -26,6 +30,7 @@ import numpy as np
 
 from oc_drake.models.scene import SceneSpec
 from oc_drake.planning.goals import Goal
+from oc_drake.planning.landing import balancing, landing_pose
 from oc_drake.reference import Reference
 from oc_drake.spatial import quat_to_rotation, rotation_angle, yaw_of_quat
 from oc_drake.state import ObjectStates, RobotState
@@ -47,6 +52,9 @@ UPRIGHT_MIN_PELVIS_HEIGHT_M = 0.45
 """The robot is upright with its pelvis above this height (a deep crouch is 0.5 m), m."""
 UPRIGHT_MAX_TILT_RAD = math.radians(30)
 """... and its pelvis tilted less than this from vertical, rad."""
+
+PLACE_PRECISION_M = 0.05
+"""A carry-box box about to be let go is placed again when it would land farther than this from its target's centre (x, y), m (half the 0.1 m tolerance)."""
 
 KICK_GOAL_RADIUS = 0.6
 """A kicked ball counts as arrived within this distance of its target, m."""
@@ -169,6 +177,27 @@ class StageMachine:
             if not stage_complete(self.scene, stage, objects):
                 return i
         return None
+
+    def lands_off_target(self, index: int, objects: ObjectStates) -> bool | None:
+        """Whether stage ``index``'s box, let go now, would land more than `PLACE_PRECISION_M` off its target.
+
+        Where it lands: `oc_drake.planning.landing.landing_pose` (a box hung tilted tips over its
+        lowest edge). The replanner asks this as the hands are about to let go. ``False`` also for a
+        box that balances on its edge (`landing.balancing`): which face it falls onto is then a
+        toss-up, and moving it would not make it less of one. ``None`` for a stage that is not a
+        carry-box placement of a box (no stage at all: ``index`` -1).
+        """
+        if not 0 <= index < len(self.task.stages):
+            return None
+        stage = self.task.stages[index]
+        spec = self.scene.object(stage.object)
+        if stage.skill != "carry-box" or spec.kind != "box":
+            return None
+        pose, half = objects.pose(stage.object), np.array(spec.half_extents)
+        if balancing(pose, half):
+            return False
+        landed = landing_pose(pose, half, support_top(self.scene, stage, objects))
+        return float(np.linalg.norm(landed[:2] - np.asarray(stage.target.position_xy))) > PLACE_PRECISION_M
 
     def success(self, objects: ObjectStates) -> bool:
         """Whether every stage that counts at the end is complete (the objects' poses only; see `task_success`)."""

@@ -297,3 +297,59 @@ def test_the_waypoint_goes_round_an_object_on_the_straight_path_only():
     assert SkillPhases.waypoint(start, goal, box_at(1.0, 0.6)) is None  # clear of the path
     assert SkillPhases.waypoint(start, goal, box_at(-0.5, 0.0)) is None  # behind the start
     assert SkillPhases.waypoint(start, goal, box_at(2.5, 0.0)) is None  # beyond the goal
+
+
+def test_a_box_hung_tilted_at_its_place_is_put_down_again_to_land_on_the_target():
+    """A grip 3 cm behind the centre hangs the box 25 degrees tilted on its far edge: moved so its landing is the target."""
+    from oc_drake.planning.anchors import HandAnchor, ObjectGeometry
+    from oc_drake.planning.keyframes import NOMINAL_HEIGHT
+    from oc_drake.planning.landing import box_corners, landing_pose
+    from oc_drake.planning.skills import PLACE_AGAIN_CLEARANCE
+    from oc_drake.reference import Keyframe
+    from oc_drake.spatial import axis_angle_to_rotation, rotation_to_quat
+
+    half = np.array([0.15, 0.17, 0.15])
+    scene = _box_scene([0.3, 0.34, 0.3], 0.15)
+    planner = CfGen(scene)
+    R = axis_angle_to_rotation(np.array([0.0, 1.0, 0.0]), math.radians(25.0))
+    centre = np.array([0.98, 0.0, 0.0])
+    centre[2] = -box_corners(np.array([*centre, *rotation_to_quat(R)]), half)[:, 2].min()  # lowest corner on the floor
+    pose = np.array([*centre, *rotation_to_quat(R)])
+    # The palms on the side faces, 7 cm below the top and 3 cm behind the centre, pressed as a grasp presses them.
+    inset = g1.HAND_SPHERE_RADIUS - SQUEEZE_DEPTH
+    left, right = (centre + R @ np.array([-0.03, s * (half[1] + inset), half[2] - 0.07]) for s in (1.0, -1.0))
+    anchor = HandAnchor(np.array([1.0, 0.0]), np.array([0.5, 0.0]), left, right, np.array([0.0, -1.0, 0.0]),
+                        np.array([0.0, 1.0, 0.0]), 1)  # fmt: skip
+    standing = Keyframe(
+        np.array([0.5, 0.0, NOMINAL_HEIGHT]), yaw_quaternion(0.0), g1.NOMINAL_POSES[g1.DEFAULT_POSE].copy(), pose[None]
+    )
+    held = planner.keyframes.hands_keyframe(
+        standing, 0.0, anchor, skill="carry-box", phase="crouch_place", object_pose=pose, balanced=True
+    )
+    robot = RobotState.standing(held.joint_positions, held.pelvis_position, held.pelvis_quaternion)
+    objects = ObjectStates(("box",), pose[None], np.zeros((1, 6)))
+    target = np.array([1.0, 0.0])
+    goal = Goal("carry-box", "box", target, support_top=0.0)
+    obj = ObjectGeometry.from_pose("box", pose, half)
+    assert planner.skills.gripping(robot, obj) and planner.skills.placing(robot, obj, goal)
+    landed = landing_pose(pose, half, 0.0)
+    assert landed[0] < target[0] - 0.08  # let go now, it would tip over its far edge toward the robot
+    ref = planner.replan(robot, objects, Goal("carry-box", "box", target))
+    runs = dict(_phase_runs(ref))
+    assert [n for n, _ in _phase_runs(ref)] == ["lift", "transport", "crouch_place", "recover"]
+    start, place = 0, int(runs["crouch_place"][-1])
+    moved = _palms(ref, place).mean(axis=0) - _palms(ref, start).mean(axis=0)
+    shift = target - landed[:2]
+    measured = float(moved[:2] @ shift / (shift @ shift))  # the whole move, or half of it when out of reach
+    assert measured == pytest.approx(1.0, abs=0.05) or measured == pytest.approx(0.5, abs=0.05)
+    fraction = 1.0 if measured > 0.75 else 0.5
+    tol = 2 * 0.004 + 0.001
+    np.testing.assert_allclose(moved[:2], fraction * shift, atol=tol)
+    assert abs(moved[2]) < tol  # down again to where the corner touches the floor
+    heights = [_palms(ref, k).mean(axis=0)[2] for k in range(place + 1)]
+    # Raised the clearance, never more: each keyframe within its 4 mm box, a few mm of arc between
+    # them (one keyframe over the whole move arcs the palms by 2 cm).
+    assert max(heights) <= heights[0] + PLACE_AGAIN_CLEARANCE + 0.008
+    np.testing.assert_allclose(ref.object_poses[-1, 0, :2], landed[:2] + fraction * shift, atol=1e-9)
+    feet = np.array([FEET(ref.pelvis_position[k], ref.pelvis_quaternion[k], ref.joint_positions[k])[0] for k in range(place + 1)])
+    assert np.abs(feet - feet[0]).max() < 0.006  # joint-space interpolation: a few mm between keyframes

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from oc_drake.planning.landing import box_corners, landing_pose
+from oc_drake.planning.landing import BALANCE_MARGIN, balancing, box_corners, landing_pose
 from oc_drake.spatial import axis_angle_to_rotation, quat_multiply, quat_to_rotation, rotation_to_quat, yaw_quaternion
 
 HALF = np.array([0.17, 0.12, 0.15])
@@ -72,3 +72,15 @@ def test_landing_takes_a_batch():
     corners = box_corners(poses, HALF)
     assert corners.shape == (3, 8, 3)
     np.testing.assert_allclose(corners[0, :, 2].min(), 0.4 - HALF[2], atol=1e-12)
+
+
+def test_a_box_balances_only_with_its_centre_over_the_edge_it_stands_on():
+    critical = math.atan2(HALF[0], HALF[2])  # turned about y by this, the centre stands over the lower edge
+    for theta, expected in ((critical, True), (critical - 0.5 * BALANCE_MARGIN, True), (critical + 0.5 * BALANCE_MARGIN, True),
+                            (critical - 2 * BALANCE_MARGIN, False), (critical + 2 * BALANCE_MARGIN, False), (0.3, False)):  # fmt: skip
+        assert bool(balancing(_pitched(theta), HALF)) == expected, math.degrees(theta)
+    # Either side of the balance, the box falls onto a different face.
+    before = landing_pose(_pitched(critical - 2 * BALANCE_MARGIN), HALF, 0.0)
+    after = landing_pose(_pitched(critical + 2 * BALANCE_MARGIN), HALF, 0.0)
+    assert before[2] == pytest.approx(HALF[2]) and after[2] == pytest.approx(HALF[0])
+    assert balancing(np.stack([_pitched(critical), _pitched(0.0)]), HALF).tolist() == [True, False]

@@ -10,7 +10,7 @@ from oc_drake.planning.scenarios import random_scenario
 from oc_drake.planning.task_planner import TaskPlanner
 from oc_drake.spatial import quat_multiply, rotation_to_quat, yaw_quaternion
 from oc_drake.state import ObjectStates, RobotState
-from oc_drake.tasks.stages import StageMachine, objects_at_rest, robot_upright, single_skill_task
+from oc_drake.tasks.stages import PLACE_PRECISION_M, StageMachine, objects_at_rest, robot_upright, single_skill_task
 
 
 def _objects(position, quaternion=(1.0, 0.0, 0.0, 0.0)) -> ObjectStates:
@@ -52,6 +52,31 @@ def test_task_success_needs_all_three_parts():
     crouched = RobotState.standing(standing.joint_positions, standing.base_position * [1, 1, 0.5], standing.base_quaternion)
     assert not planner.task_success(at_goal, at_goal, 0.5, crouched)
     assert not planner.task_success(object_states_from_scene(scene), object_states_from_scene(scene), 0.5, standing)
+
+
+def test_a_box_hung_tilted_over_its_target_would_land_off_it():
+    """A box tilted 35 degrees, its centre over the target, tips half its depth away (hand-computed in test_landing)."""
+    scene, goal = random_scenario("carry-box", 0)
+    machine = StageMachine(scene, single_skill_task(goal))
+    half = np.array(scene.object("box").half_extents)
+    x, y = goal.position
+    level = _objects([x, y, half[2] + 0.05])
+    assert not machine.lands_off_target(0, level)  # it drops straight down onto the target
+    assert not machine.lands_off_target(0, _objects([x + 0.04, y, half[2]]))
+    assert machine.lands_off_target(0, _objects([x + 0.06, y, half[2]]))
+    from oc_drake.spatial import axis_angle_to_rotation
+
+    tilt = rotation_to_quat(axis_angle_to_rotation(np.array([0.0, 1.0, 0.0]), np.radians(35)))
+    assert machine.lands_off_target(0, _objects([x, y, half[2] + 0.07], tilt))
+    # The landing of that box (about 10 cm toward -x) compensated: it lands on the target.
+    shift = half[0] * (1 - np.cos(np.radians(35))) + half[2] * np.sin(np.radians(35))
+    assert shift > PLACE_PRECISION_M
+    assert not machine.lands_off_target(0, _objects([x + shift, y, half[2] + 0.07], tilt))
+    # Turned to where its centre stands over the edge: a toss-up, let go as it is.
+    balance = rotation_to_quat(axis_angle_to_rotation(np.array([0.0, 1.0, 0.0]), np.arctan2(half[0], half[2])))
+    assert not machine.lands_off_target(0, _objects([x + 0.3, y, 0.3], balance))
+    assert machine.lands_off_target(0, _objects([x + 0.3, y, 0.3], tilt))
+    assert machine.lands_off_target(-1, level) is None  # no stage: not judged
 
 
 def test_stand_up_rises_from_a_crouch_and_holds_when_already_standing():
