@@ -9,8 +9,9 @@ Until CF-Track is trained, the ``assisted`` executor makes the physical closed l
    the hands squeeze the object they hold: each palm presses with the normal force that
    friction needs to carry the object's weight (times a safety factor) and lifts half of
    what of it the plan has off its support (`carried_fraction`: nothing where the object
-   rests, at the grasp and at the place). These are torques the robot's own motors give; the G1's published gains are too soft
-   to hold a pose or a box without them (see `oc_drake.standing`, ``g1_facts.md``).
+   rests, at the grasp and at the place). These are torques the robot's own motors give;
+   the G1's published gains are too soft to hold a pose or a box without them (see
+   `oc_drake.standing`, ``g1_facts.md``).
 2. **Pelvis wrench ("marionette").** A spring-damper force and torque on the pelvis toward
    the planned pelvis pose, each clipped to a bound. This is the assist: no robot has it.
    The executor integrates the force norm (N s) and the torque norm (N m s) and every run
