@@ -335,7 +335,8 @@ def test_run_the_locomotion_tasks_kinematically(tmp_path):
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("succeeded: walk-to with the kinematic executor") and "goal error 0.0 cm, 0.0 deg" in r.stdout
     summary = json.loads((tmp_path / "w" / "summary.json").read_text())
-    assert summary["success"] is True and len(summary["goal"]) == 3 and summary["sim_time_s"] < 60.0
+    # It ends 0.5 s into the hold after the walk (73.5 s, the quasi-static walk), far before the 900 s limit.
+    assert summary["success"] is True and len(summary["goal"]) == 3 and summary["sim_time_s"] < 120.0
     # A stand shorter than 20 s: upright throughout, but no success (exit 1).
     r = _run("run", "--task", "stand", "--executor", "kinematic", "--seed", "0", "--duration", "2", "--out", str(tmp_path / "s"))
     assert r.returncode == 1, r.stderr

@@ -41,6 +41,7 @@ from oc_drake.spatial import (
     yaw_quaternion,
     yaw_rotation,
 )
+from oc_drake.statics import center_of_mass_of, mass_model
 
 FloatArray = NDArray[np.float64]
 
@@ -50,6 +51,12 @@ SWING_DURATION_S: float = 0.3
 """Minimum duration of a swing phase, s (ruckig may make it longer)."""
 LAND_DURATION_S: float = 0.15
 """Minimum duration of a land phase, s."""
+SHIFT_DURATION_S: float = 0.4
+"""Minimum duration of a weight-shift phase (`StepLimits.weight_shift`), s."""
+SHIFT_KEYFRAMES: int = 2
+"""Keyframes per weight shift (at least; ``substeps`` when more): the pelvis moves about 0.3 m in one, and between
+keyframes `build_reference` interpolates the joints linearly, so the planted feet drift (about 25 mm with one keyframe,
+about 6 mm with two)."""
 MAX_POSITION_RESIDUAL_M: float = 5e-3
 """A leg solve that misses its foot target by more than this fails the walk, m."""
 MAX_ROTATION_RESIDUAL_RAD: float = 0.02
@@ -86,6 +93,14 @@ class StepLimits:
         max_turn: how far a foot may turn per step, relative to its previous heading and to the other foot, rad.
         stance_width: the nominal distance between the two ankle-roll origins, m.
         step_height: swing apex height of the ankle above its start height, m.
+        weight_shift: how far the whole-body centre of mass moves toward the stance sole's centre
+            before the swing foot lifts, as a fraction of the way from the feet's midpoint (in [0, 1]).
+            0 (CF-Gen's skills' approach walks): the pelvis rides between the feet, and in single
+            support the centre of mass lies about 9 cm outside the stance sole, which no robot can
+            hold at the walk's pace without swaying. 1 (the locomotion tasks'
+            `oc_drake.planning.walk.LOCOMOTION_STEP_LIMITS`): a quasi-static walk, a weight-shift
+            phase before each swing puts the centre of mass over the stance sole and keeps it there
+            through the swing, as far as the legs reach (see `walk_phases`).
     """
 
     max_step_length: float = 0.25
@@ -93,6 +108,7 @@ class StepLimits:
     max_turn: float = 0.35
     stance_width: float = field(default_factory=nominal_stance_width)
     step_height: float = 0.06
+    weight_shift: float = 0.0
 
     def __post_init__(self) -> None:
         self.validate()
@@ -106,6 +122,10 @@ class StepLimits:
         """
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == "weight_shift":
+                if not (isinstance(value, int | float) and not isinstance(value, bool) and 0.0 <= value <= 1.0):
+                    raise ValueError(f"weight_shift: must be a number in [0, 1], got {value!r}")
+                continue
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{f.name}: must be a positive number, got {value!r}")
         if self.max_lateral >= self.stance_width:
@@ -314,6 +334,26 @@ def _interpolate_rotation(R_a: FloatArray, R_b: FloatArray, alpha: float) -> Flo
     return R_a @ axis_angle_to_rotation(v / angle, alpha * angle)
 
 
+SOLE_CENTRE_IN_FOOT: FloatArray = sole_points_in_foot().mean(axis=0) * np.array([1.0, 1.0, 0.0])
+"""The centre of the sole's contact corners in the ankle-roll frame (x, y; z zero), m: where a weight shift puts the centre of mass."""
+COM_ITERATIONS: int = 3
+"""Pelvis corrections that bring the centre of mass over its target in a weight shift (each moves the pelvis by the miss)."""
+LANDING_SHIFT_FRACTIONS: tuple[float, ...] = tuple(k / 10 for k in range(11))
+"""With a weight shift, the land keyframe's pelvis lies this fraction of the way from over the stance
+foot to the dynamic walk's place (between the stance foot and the target): the first at which both legs
+reach (a long or wide step may not reach from over the stance foot)."""
+
+
+def _with_nominal_leg(q: FloatArray, side: str) -> FloatArray:
+    """``q`` with the six joints of the ``side`` leg at the knees-bent nominal pose."""
+    out = np.array(q, dtype=np.float64)
+    nominal = g1.NOMINAL_POSES["knees_bent"]
+    for j, joint in enumerate(g1.JOINT_NAMES):
+        if joint.startswith(f"{side}_") and ("hip" in joint or "knee" in joint or "ankle" in joint):
+            out[j] = nominal[j]
+    return out
+
+
 def walk_phases(
     start: Keyframe,
     start_feet: tuple[FloatArray, FloatArray],
@@ -335,6 +375,22 @@ def walk_phases(
     - land: the swing foot at its target, flat; the pelvis at the midpoint of the stance foot
       and the target, heading the mean of the feet's headings; both foot flags on; at least
       `LAND_DURATION_S`.
+
+    With ``limits.weight_shift`` above 0 (the quasi-static walk) each footstep starts with a third
+    phase, and the pelvis places change:
+
+    - shift (first, in `SHIFT_KEYFRAMES` keyframes): both feet down, the pelvis moved so that the whole-body centre of mass lies
+      ``weight_shift`` of the way from the feet's midpoint to the stance sole's centre
+      (`SOLE_CENTRE_IN_FOOT`; `COM_ITERATIONS` corrections of the pelvis by the centre of mass's miss);
+      at least `SHIFT_DURATION_S`. Where the legs cannot reach that place (long or wide steps from
+      the knees-bent height), the largest reachable fraction of it along `LANDING_SHIFT_FRACTIONS`.
+    - swing: the centre of mass over the same target, with the swing foot at its apex.
+    - land: the pelvis where the swing left it, or, where a leg cannot reach from there, the first
+      place along `LANDING_SHIFT_FRACTIONS` toward the dynamic walk's land place that it reaches.
+    - after the last footstep a settle phase brings the pelvis back between the feet.
+
+    A leg solve that misses from the previous keyframe's joints is tried once more from the
+    knees-bent leg (a weight shift moves the pelvis about 12 cm between keyframes).
 
     The pelvis keeps the height and tilt (pitch, roll) of ``start``; the waist and arms keep
     their joint positions. Both legs are solved in every keyframe: the stance foot stays
@@ -402,6 +458,10 @@ def walk_phases(
         for k, side in enumerate(SIDES):
             sol = solve_leg(side, position, quaternion, feet_p[k], feet_R[k], q_new)
             if sol.position_error_m > MAX_POSITION_RESIDUAL_M or sol.rotation_error_rad > MAX_ROTATION_RESIDUAL_RAD:
+                # Gauss-Newton from a guess far from the answer (a weight shift moves the pelvis 12 cm) may stall:
+                # once more from the nominal leg.
+                sol = solve_leg(side, position, quaternion, feet_p[k], feet_R[k], _with_nominal_leg(q_new, side))
+            if sol.position_error_m > MAX_POSITION_RESIDUAL_M or sol.rotation_error_rad > MAX_ROTATION_RESIDUAL_RAD:
                 raise PlanningError(
                     f"{name}: footstep {index} ({steps[index].side} foot, {what} keyframe): the {side} leg cannot reach its"
                     f" foot target, residual {sol.position_error_m * 1e3:.1f} mm / {sol.rotation_error_rad:.3f} rad"
@@ -414,10 +474,71 @@ def walk_phases(
             objects[moved, 3:] = quat_multiply(quaternion, q_PO[moved])
         return Keyframe(position, quaternion, q_new, objects)
 
+    def keyframe_with(
+        side: int, p: FloatArray, R: FloatArray, xy: FloatArray, yaw: float, q_guess: FloatArray, index: int
+    ) -> Keyframe:
+        """`keyframe` with foot ``side`` moved to (p, R) for the one solve."""
+        saved = feet_p[side], feet_R[side]
+        feet_p[side], feet_R[side] = p, R
+        try:
+            return keyframe(xy, yaw, q_guess, index, "land")
+        finally:
+            feet_p[side], feet_R[side] = saved
+
+    def com_over(
+        target: FloatArray, side: int, p: FloatArray, R: FloatArray, yaw: float, q_guess: FloatArray, index: int
+    ) -> FloatArray:
+        """The pelvis place at which the whole-body centre of mass lies over ``target`` (x, y), foot ``side`` at (p, R)."""
+        xy = np.array(target, dtype=np.float64)
+        for _ in range(COM_ITERATIONS):
+            kf = keyframe_with(side, p, R, xy, yaw, q_guess, index)
+            com = center_of_mass_of(mass_model().pose(kf.pelvis_position, kf.pelvis_quaternion, kf.joint_positions))
+            xy = xy + (target - com[:2])
+        keyframe_with(side, p, R, xy, yaw, q_guess, index)
+        return xy
+
+    def shifted(index: int, swing: int, p: FloatArray, R: FloatArray, yaw: float, q_guess: FloatArray) -> FloatArray:
+        """The pelvis place that puts the centre of mass `StepLimits.weight_shift` of the way over the stance sole."""
+        stance = 1 - swing
+        centre = 0.5 * (feet_p[0][:2] + feet_p[1][:2])
+        sole = (feet_p[stance] + feet_R[stance] @ SOLE_CENTRE_IN_FOOT)[:2]
+        error: PlanningError | None = None
+        for fraction in LANDING_SHIFT_FRACTIONS[::-1]:
+            try:
+                return com_over(centre + shift * fraction * (sole - centre), swing, p, R, yaw, q_guess, index)
+            except PlanningError as e:
+                error = e
+        assert error is not None
+        raise error
+
+    def reachable_landing(
+        index: int,
+        swing: int,
+        p: FloatArray,
+        R: FloatArray,
+        yaw: float,
+        q_guess: FloatArray,
+        over: FloatArray,
+        between: FloatArray,
+    ) -> FloatArray:
+        """The land keyframe's pelvis place: from ``over`` (the swing's) toward ``between`` (the dynamic walk's), the first reached."""
+        error: PlanningError | None = None
+        for fraction in LANDING_SHIFT_FRACTIONS:
+            xy = over + fraction * (between - over)
+            try:
+                keyframe_with(swing, p, R, xy, yaw, q_guess, index)
+            except PlanningError as e:
+                error = e
+                continue
+            return xy
+        assert error is not None
+        raise error
+
     phases: list[Phase] = []
     pelvis_xy = np.array(start.pelvis_position[:2], dtype=np.float64)
     pelvis_yaw = yaw_start
     q_prev = q
+    shift = float(limits.weight_shift)
     for i, step in enumerate(steps):
         swing = SIDES.index(step.side)
         stance = 1 - swing
@@ -432,19 +553,37 @@ def walk_phases(
         flags[swing] = False
         swing_contacts = (hand_contacts[0], hand_contacts[1], flags[0], flags[1])
         land_contacts = (hand_contacts[0], hand_contacts[1], True, True)
-        for what, xy1, yaw1, p1, R1, contacts, duration in (
+        segments = [
             ("swing", apex_xy, apex_yaw, apex_p, apex_R, swing_contacts, SWING_DURATION_S),
             ("land", land_xy, land_yaw, target_p, target_R, land_contacts, LAND_DURATION_S),
-        ):
+        ]
+        if shift > 0.0:
+            # First over the stance foot with both feet down; through the swing and the landing the pelvis
+            # places are chosen when their turn comes, from the keyframe solved before.
+            segments.insert(0, ("shift", pelvis_xy, pelvis_yaw, feet_p[swing], feet_R[swing], land_contacts, SHIFT_DURATION_S))
+        for what, dynamic_xy, yaw1, p1, R1, contacts, duration in segments:
             xy0, yaw0, p0, R0 = pelvis_xy, pelvis_yaw, feet_p[swing], feet_R[swing]
-            for k in range(1, substeps + 1):
-                a = k / substeps
+            if shift == 0.0:
+                xy1 = dynamic_xy
+            elif what != "land":
+                xy1 = shifted(i, swing, p1, R1, yaw1, q_prev)
+            else:
+                xy1 = reachable_landing(i, swing, p1, R1, yaw1, q_prev, xy0, land_xy)
+            n = max(substeps, SHIFT_KEYFRAMES) if what == "shift" else substeps
+            for k in range(1, n + 1):
+                a = k / n
                 feet_p[swing] = p0 + a * (p1 - p0)
-                feet_R[swing] = R1 if k == substeps else _interpolate_rotation(R0, R1, a)
+                feet_R[swing] = R1 if k == n else _interpolate_rotation(R0, R1, a)
                 xy = xy0 + a * (xy1 - xy0)
                 yaw = yaw0 + a * float(wrap_angle(yaw1 - yaw0))
                 kf = keyframe(xy, yaw, q_prev, i, what)
-                phases.append(Phase(name, kf, contacts, duration / substeps))
+                phases.append(Phase(name, kf, contacts, duration / n))
                 q_prev = kf.joint_positions
             pelvis_xy, pelvis_yaw = xy1, yaw1
+    if shift > 0.0 and steps:
+        # Back between the feet, at the goal stance.
+        centre = 0.5 * (feet_p[0][:2] + feet_p[1][:2])
+        both = (hand_contacts[0], hand_contacts[1], True, True)
+        kf = keyframe(centre, pelvis_yaw, q_prev, len(steps) - 1, "settle")
+        phases.append(Phase(name, kf, both, SHIFT_DURATION_S))
     return phases

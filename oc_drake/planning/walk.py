@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from oc_drake.models.scene import SceneSpec
 from oc_drake.planning.goals import CfGenConfig
-from oc_drake.planning.locomotion import Stance, feet_positions, walk_phases
+from oc_drake.planning.locomotion import Stance, StepLimits, feet_positions, walk_phases
 from oc_drake.reference import Keyframe, Reference, build_reference, hold_reference
 from oc_drake.state import ObjectStates, RobotState
 from oc_drake.tasks.locomotion import GOAL_HOLD_S, LocomotionTask
@@ -29,6 +29,14 @@ FloatArray = NDArray[np.float64]
 
 WALK_PHASE = "walk"
 """The phase label of every step of `walk_reference`."""
+
+LOCOMOTION_STEP_LIMITS = StepLimits(max_step_length=0.15, max_lateral=0.05, weight_shift=1.0)
+"""The locomotion tasks' step limits: the quasi-static weight shift (`StepLimits.weight_shift`), with steps short
+enough (0.15 m ahead, 0.05 m sideways) that the trailing leg reaches while the centre of mass is over the stance sole
+at the knees-bent height (with CF-Gen's 0.25 m and 0.10 m it reaches only part of the way; docs/planning.md)."""
+LOCOMOTION_CONFIG = CfGenConfig(step_limits=LOCOMOTION_STEP_LIMITS)
+"""The locomotion tasks' planner limits (`walk_reference` and `LocomotionPlanner` by default): CF-Gen's, with
+`LOCOMOTION_STEP_LIMITS`. The policy is trained on these walks (`train.env.sources.WalkToSource`)."""
 
 
 def _keyframe(robot: RobotState) -> Keyframe:
@@ -49,12 +57,12 @@ def walk_reference(
         robot: the start (its joints and pelvis; velocities are ignored: the walk starts at rest).
         goal_xy: (2,) where the pelvis (the midpoint of the feet) should end, m.
         goal_yaw: the heading to end with, rad.
-        config: CF-Gen's limits (`CfGenConfig()` by default).
+        config: CF-Gen's limits (`LOCOMOTION_CONFIG` by default: the quasi-static walk).
 
     Raises:
         PlanningError: a leg cannot reach a footstep.
     """
-    config = config or CfGenConfig()
+    config = config or LOCOMOTION_CONFIG
     start = _keyframe(robot)
     goal = Stance(np.asarray(goal_xy, dtype=np.float64), float(goal_yaw))
     phases = walk_phases(start, feet_positions(start), goal, limits=config.step_limits, name=WALK_PHASE)
@@ -84,7 +92,7 @@ class LocomotionPlanner:
     Args:
         scene: the scene (no objects are moved).
         task: the locomotion task.
-        config: CF-Gen's limits (the walk's step and motion limits).
+        config: CF-Gen's limits (the walk's step and motion limits; `LOCOMOTION_CONFIG` by default).
 
     Attributes:
         object_names: the task's objects: none.
@@ -95,7 +103,7 @@ class LocomotionPlanner:
     def __init__(self, scene: SceneSpec, task: LocomotionTask, config: CfGenConfig | None = None) -> None:
         self.scene = scene
         self.task = task
-        self.config = config or CfGenConfig()
+        self.config = config or LOCOMOTION_CONFIG
 
     def current_stage(self, objects: ObjectStates, reached: int = 0) -> int:
         """The task's one stage, 0: never complete by the objects (see the class docstring)."""
@@ -133,4 +141,11 @@ class LocomotionPlanner:
         return reference.phase_name(frame) == "hold"
 
 
-__all__: Sequence[str] = ("LocomotionPlanner", "WALK_PHASE", "hold_ticks", "walk_reference")
+__all__: Sequence[str] = (
+    "LOCOMOTION_CONFIG",
+    "LOCOMOTION_STEP_LIMITS",
+    "LocomotionPlanner",
+    "WALK_PHASE",
+    "hold_ticks",
+    "walk_reference",
+)

@@ -27,8 +27,9 @@ from oc_drake.models.drake_builder import DrakeScene, build_drake_scene
 from oc_drake.models.scene import SceneSpec
 from oc_drake.monitor import MonitorConfig
 from oc_drake.planning.goals import CfGenConfig, object_states_from_scene, robot_state_from_scene
+from oc_drake.planning.locomotion import StepLimits
 from oc_drake.planning.task_planner import TaskPlanner
-from oc_drake.planning.walk import LocomotionPlanner
+from oc_drake.planning.walk import LOCOMOTION_STEP_LIMITS, LocomotionPlanner
 from oc_drake.policy.onnx_policy import OnnxPolicy
 from oc_drake.reference import MotionLimits
 from oc_drake.replanning import PHASE_CHECK_DEVIATION
@@ -204,9 +205,12 @@ def build_assisted_loop(
 ) -> ClosedLoop:
     """The plant driven by the assisted executor: joint PD on the plan plus a bounded pelvis wrench.
 
-    ``config`` defaults to CF-Gen's defaults with `ASSISTED_LIMITS`, ``monitor`` to `PHYSICAL_MONITOR`.
+    ``config`` defaults to CF-Gen's defaults with `ASSISTED_LIMITS` (and for a locomotion task the
+    quasi-static walk's `LOCOMOTION_STEP_LIMITS`, as the policy loop walks), ``monitor`` to `PHYSICAL_MONITOR`.
     """
-    config = config if config is not None else CfGenConfig(limits=ASSISTED_LIMITS)
+    if config is None:
+        steps = LOCOMOTION_STEP_LIMITS if isinstance(task, LocomotionTask) else StepLimits()
+        config = CfGenConfig(limits=ASSISTED_LIMITS, step_limits=steps)
     return _build_physical_loop(
         scene, task, "assisted", gains=gains, log_path=log_path, config=config, meshcat=meshcat, monitor=monitor
     )

@@ -42,7 +42,7 @@ def test_the_committed_policy_stands_through_the_papers_pushes_without_assist(po
 def test_the_committed_policy_walks_to_its_goal_without_assist(policy, seed, tmp_path):
     scene, task = locomotion_scenario("walk-to", seed)
     summary = run_task(
-        scene, task, executor="policy", checkpoint=policy, out_dir=tmp_path, seed=seed, max_time_s=120.0, progress=False
+        scene, task, executor="policy", checkpoint=policy, out_dir=tmp_path, seed=seed, max_time_s=240.0, progress=False
     )
     assert summary["assist_impulse_Ns"] == 0.0
     assert summary["upright_throughout"], f"fell (seed {seed})"

@@ -177,11 +177,20 @@ def test_a_kinematic_walk_to_ends_at_its_goal_and_succeeds(tmp_path):
 def test_an_assisted_walk_to_reaches_its_goal_in_physics(tmp_path):
     from oc_drake.run import run_task
 
-    scene, task = locomotion_scenario("walk-to", 0)  # a 1 m walk with two turns, about 27 s, 7 s of wall time here
+    from oc_drake.planning.goals import CfGenConfig
+    from oc_drake.planning.walk import LOCOMOTION_STEP_LIMITS
+    from oc_drake.systems.closed_loop import ASSISTED_LIMITS
+
+    scene, task = locomotion_scenario("walk-to", 0)  # a 1 m quasi-static walk with two turns, about 76 s
     summary = run_task(scene, task, executor="assisted", out_dir=tmp_path, seed=0, progress=False)
     assert summary["success"] is True, {k: summary[k] for k in ("goal_distance_m", "goal_heading_error_deg", "sim_time_s")}
     assert summary["goal_distance_m"] < 0.05 and summary["upright_throughout"] is True
-    assert summary["sim_time_s"] < 40.0 and summary["assist_impulse_Ns"] > 0.0
+    # The assisted loop walks the quasi-static walk (the locomotion tasks' step limits) under its own motion limits,
+    # and the run ends soon after it (not at the 900 s limit).
+    config = CfGenConfig(limits=ASSISTED_LIMITS, step_limits=LOCOMOTION_STEP_LIMITS)
+    walk = walk_reference(robot_state_from_scene(scene), task.goal[:2], task.goal[2], config=config)
+    assert walk.duration_s + 0.5 <= summary["sim_time_s"] < walk.duration_s + 5.0
+    assert summary["assist_impulse_Ns"] > 0.0
 
 
 def test_an_assisted_stand_is_pushed_on_the_seeds_schedule_and_the_push_is_a_velocity_kick(tmp_path):

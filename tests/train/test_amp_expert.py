@@ -114,7 +114,7 @@ def test_a_walk_replayed_in_the_env_from_its_start_shows_the_expert_windows():
     reference = motion.reference
     env = _replay_env(source, source.prepared, reference, n=1)
     env.reset()
-    steps = 150
+    steps = 300  # the quasi-static walk's fourth foot-flag change comes at frame 250
     for k in range(1, steps + 1):
         _, _, dones, extras = env.step(torch.zeros(1, 29))
         assert not dones.any()
