@@ -10,6 +10,11 @@ An action is (..., 29) floats, one per canonical joint; it becomes PD position t
   `oc_drake.assist.AssistedController`; or `oc_drake.statics.static_torques` of the frame's pose
   for gravity and chosen contact forces). With ``a = 0`` it is the assisted executor's 50 Hz
   target (`oc_drake.assist.AssistCommand.joint_targets`).
+- ``balanced``: ``residual`` with a balance prior in the feedforward: ``tau_ff`` plus
+  `oc_drake.standing.balance_torques` of the robot's state against the reference (the stance
+  ankles push the pelvis toward the reference's, the waist holds the torso's tilt). The G1's
+  ankle gains are too soft to stand on PD alone; with the prior a zero action stands (docs/training.md).
+  Its observation is the residual one; the caller adds the balance torques to the feedforward.
 
 Both take a leading batch axis: (N, 29) in, (N, 29) out; (29,) works too.
 """
@@ -27,9 +32,16 @@ from oc_drake.observation import ObjectPose, no_object
 from oc_drake.state import ObjectStates
 
 FloatArray = NDArray[np.float64]
-ActionMode = Literal["absolute", "residual"]
+ActionMode = Literal["absolute", "residual", "balanced"]
 ACTION_MODES: tuple[str, ...] = get_args(ActionMode)
 """The action mappings `joint_targets` knows."""
+REFERENCE_MODES: tuple[str, ...] = ("residual", "balanced")
+"""The modes whose targets are offsets from the reference's joints (and whose observation carries them)."""
+
+
+def uses_reference(mode: str) -> bool:
+    """Whether ``mode``'s targets are offsets from the reference (``residual``, ``balanced``)."""
+    return mode in REFERENCE_MODES
 
 
 def _joints(name: str, value: ArrayLike) -> FloatArray:
@@ -77,15 +89,16 @@ def joint_targets(
 
     Args:
         action: (..., 29) the policy's action.
-        mode: ``absolute`` or ``residual``.
-        reference_positions: (..., 29) rad, for ``residual``.
-        feedforward: (..., 29) N m, for ``residual``.
+        mode: ``absolute``, ``residual`` or ``balanced``.
+        reference_positions: (..., 29) rad, for ``residual`` and ``balanced``.
+        feedforward: (..., 29) N m, for ``residual``; for ``balanced`` with the balance torques
+            added (`oc_drake.standing.balance_torques`).
     """
     if mode == "absolute":
         return absolute_targets(action)
-    if mode == "residual":
+    if mode in REFERENCE_MODES:
         if reference_positions is None or feedforward is None:
-            raise ValueError("mode 'residual': needs reference_positions and feedforward")
+            raise ValueError(f"mode {mode!r}: needs reference_positions and feedforward")
         return residual_targets(action, reference_positions, feedforward)
     raise ValueError(f"mode: expected one of {', '.join(ACTION_MODES)}, got {mode!r}")
 

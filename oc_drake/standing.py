@@ -17,6 +17,9 @@ same joint PD inputs of Drake and MuJoCo carry them:
    over about 4 s, measured).
 
 Used by the standing demo and tests; the assisted executor and the policy replace it.
+`balance_torques` is the same feedback around a moving reference, batched: the prior of the
+``balanced`` action mode (`oc_drake.actions`), which the training env and the Drake policy
+executor both add to a residual policy's targets.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from oc_drake.models import g1
 from oc_drake.spatial import quat_to_rotation, yaw_of_rotation, yaw_rotation
@@ -116,3 +119,86 @@ class StandingController:
 def heading(state: RobotState) -> float:
     """The pelvis yaw, rad."""
     return float(yaw_of_rotation(quat_to_rotation(state.base_quaternion)))
+
+
+_ANKLE_PITCH = np.array([g1.JOINT_INDEX[f"{s}_ankle_pitch_joint"] for s in ("left", "right")])
+_ANKLE_ROLL = np.array([g1.JOINT_INDEX[f"{s}_ankle_roll_joint"] for s in ("left", "right")])
+_WAIST_PITCH = g1.JOINT_INDEX["waist_pitch_joint"]
+_WAIST_ROLL = g1.JOINT_INDEX["waist_roll_joint"]
+
+
+def balance_torques(
+    base_position: ArrayLike,
+    base_quaternion: ArrayLike,
+    base_linear_velocity: ArrayLike,
+    base_angular_velocity: ArrayLike,
+    joint_positions: ArrayLike,
+    joint_velocities: ArrayLike,
+    reference_pelvis: ArrayLike,
+    reference_joints: ArrayLike,
+    foot_contacts: ArrayLike,
+    foot_positions: ArrayLike,
+    reference_foot_positions: ArrayLike,
+    gains: BalanceGains | None = None,
+) -> FloatArray:
+    """(N, 29) joint torques, N m, of `StandingController`'s balance feedback around a moving reference (batched).
+
+    The ``balanced`` action mode's prior (`oc_drake.actions`): the stance ankles' pitch and roll push the
+    pelvis toward where the reference has it relative to the stance feet, with the reference's velocity (an
+    ankle strategy, in the reference's heading frame), and the waist keeps the torso at the reference's
+    tilt. Relative to the feet, not the world: a robot whose steps land a few centimetres off the plan
+    keeps its weight over its own feet instead of leaning toward the planned pelvis. The gains are per loaded ankle in double
+    support; a foot alone in contact carries both feet's share (twice the gain); a foot out of contact none.
+    All inputs take a leading batch axis N (or none: one robot).
+
+    Args:
+        base_position: (N, 3) pelvis position, world, m.
+        base_quaternion: (N, 4) pelvis orientation (w, x, y, z).
+        base_linear_velocity: (N, 3) pelvis velocity, world, m/s.
+        base_angular_velocity: (N, 3) pelvis angular velocity, world, rad/s.
+        joint_positions: (N, 29) rad.
+        joint_velocities: (N, 29) rad/s.
+        reference_pelvis: (N, 13) the reference pelvis at the tick: position 3, quaternion 4, linear and
+            angular velocity 3 + 3, world (`oc_drake.assist.AssistCommand.pelvis`).
+        reference_joints: (N, 29) the reference frame's joints, rad.
+        foot_contacts: (N, 2) the reference's left and right foot contact flags (0 or 1).
+        foot_positions: (N, 2, 3) the left and right ankle-roll origins, world, m.
+        reference_foot_positions: (N, 2, 3) the reference's, m.
+        gains: `BalanceGains()` by default.
+    """
+    g = gains or BalanceGains()
+    p = np.atleast_2d(np.asarray(base_position, dtype=np.float64))
+    quat = np.atleast_2d(np.asarray(base_quaternion, dtype=np.float64))
+    v = np.atleast_2d(np.asarray(base_linear_velocity, dtype=np.float64))
+    w = np.atleast_2d(np.asarray(base_angular_velocity, dtype=np.float64))
+    q = np.atleast_2d(np.asarray(joint_positions, dtype=np.float64))
+    dq = np.atleast_2d(np.asarray(joint_velocities, dtype=np.float64))
+    ref = np.atleast_2d(np.asarray(reference_pelvis, dtype=np.float64))
+    q_ref = np.atleast_2d(np.asarray(reference_joints, dtype=np.float64))
+    feet = np.clip(np.atleast_2d(np.asarray(foot_contacts, dtype=np.float64)), 0.0, 1.0)
+    R_ref = quat_to_rotation(ref[:, 3:7])  # (N, 3, 3)
+    yaw = np.arctan2(R_ref[:, 1, 0], R_ref[:, 0, 0])
+    c, s = np.cos(yaw), np.sin(yaw)
+
+    def heading(x: FloatArray) -> FloatArray:  # world (N, 3) -> the reference heading frame's x, y (N, 2)
+        return np.stack([c * x[:, 0] + s * x[:, 1], -s * x[:, 0] + c * x[:, 1]], axis=1)
+
+    count = feet.sum(axis=1, keepdims=True)
+    weights = np.where(count > 0, feet / np.maximum(count, 1.0), 0.5)  # (N, 2): the support's share of each foot
+    support = np.einsum("nf,nfi->ni", weights, np.asarray(foot_positions, dtype=np.float64).reshape(-1, 2, 3))
+    support_ref = np.einsum("nf,nfi->ni", weights, np.asarray(reference_foot_positions, dtype=np.float64).reshape(-1, 2, 3))
+    e = heading((p - support) - (ref[:, :3] - support_ref))
+    de = heading(v - ref[:, 7:10])
+    share = feet * (2.0 / np.maximum(count, 1.0))  # (N, 2)
+    tau = np.zeros((len(p), g1.NUM_JOINTS))
+    tau[:, _ANKLE_PITCH] += share * (g.kp_pitch * e[:, :1] + g.kd_pitch * de[:, :1])
+    tau[:, _ANKLE_ROLL] -= share * (g.kp_roll * e[:, 1:2] + g.kd_roll * de[:, 1:2])
+    # The torso: the pelvis tilt relative to the reference's (small angles), with the waist's own offset.
+    R_rel = np.einsum("nji,njk->nik", R_ref, quat_to_rotation(quat))
+    tilt_roll = 0.5 * (R_rel[:, 2, 1] - R_rel[:, 1, 2])
+    tilt_pitch = 0.5 * (R_rel[:, 0, 2] - R_rel[:, 2, 0])
+    w_ref = np.einsum("nji,nj->ni", R_ref, w - ref[:, 10:13])
+    e_q = q - q_ref
+    tau[:, _WAIST_PITCH] -= g.kp_torso * (tilt_pitch + e_q[:, _WAIST_PITCH]) + g.kd_torso * (w_ref[:, 1] + dq[:, _WAIST_PITCH])
+    tau[:, _WAIST_ROLL] -= g.kp_torso * (tilt_roll + e_q[:, _WAIST_ROLL]) + g.kd_torso * (w_ref[:, 0] + dq[:, _WAIST_ROLL])
+    return tau

@@ -170,7 +170,7 @@ class EnvConfig:
 
     kind: Literal["tracking", "fake"] = "tracking"
     num_envs: int = 4096
-    action_mode: Literal["absolute", "residual"] = "absolute"
+    action_mode: Literal["absolute", "residual", "balanced"] = "absolute"
     episode_length: int = 500
     task: Literal["stand", "walk-to", "locomotion"] = "stand"
     assist: bool = False

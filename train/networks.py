@@ -27,6 +27,7 @@ from rsl_rl.modules import EmpiricalNormalization, GaussianDistribution
 from tensordict import TensorDict
 from torch import nn
 
+from oc_drake.actions import uses_reference
 from oc_drake.contact_flow import FRAME_SIZE, NUM_OFFSETS
 from oc_drake.models import g1
 from oc_drake.observation import CRITIC_BLOCKS, FRAME_OBS_SIZE, HISTORY
@@ -84,7 +85,7 @@ G1_RESIDUAL_LAYOUT = ObservationLayout(residual_frame_size=g1.NUM_JOINTS)
 
 def layout_for(action_mode: str) -> ObservationLayout:
     """The G1 observation layout of ``action_mode`` (``absolute``: `G1_LAYOUT`; ``residual``: `G1_RESIDUAL_LAYOUT`)."""
-    return G1_RESIDUAL_LAYOUT if action_mode == "residual" else G1_LAYOUT
+    return G1_RESIDUAL_LAYOUT if uses_reference(action_mode) else G1_LAYOUT
 
 
 @dataclass(frozen=True)

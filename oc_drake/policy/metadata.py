@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from oc_drake.actions import ACTION_MODES
+from oc_drake.actions import ACTION_MODES, uses_reference
 from oc_drake.errors import InvalidPolicyError
 from oc_drake.models import g1
 from oc_drake.observation import RESIDUAL_BLOCK, ObservationSpec
@@ -224,7 +224,7 @@ def executor_metadata(action_mode: str = "absolute") -> PolicyMetadata:
     """The metadata the Drake policy executor runs in ``action_mode``: the G1's canonical joints, its gains, 50 Hz.
 
     The observation is `ObservationSpec`'s policy blocks (1229); ``residual`` adds
-    `RESIDUAL_OBSERVATION_BLOCK` (319, 1548 in all). Actions are scaled by `g1.ACTION_SCALE`:
+    `RESIDUAL_OBSERVATION_BLOCK` (319, 1548 in all), and so does ``balanced``. Actions are scaled by `g1.ACTION_SCALE`:
     ``absolute`` around ``g1.NOMINAL_POSES[g1.DEFAULT_POSE]``, ``residual`` around the reference's
     joints with the static feedforward (`oc_drake.actions`). The PD gains are `g1.KP`, `g1.KD`; one
     tick every `CONTROL_PERIOD_S`.
@@ -236,7 +236,7 @@ def executor_metadata(action_mode: str = "absolute") -> PolicyMetadata:
         raise _bad("action_mode", f"expected one of {', '.join(map(repr, ACTION_MODES))}, found {_show(action_mode)}")
     spec = ObservationSpec()
     blocks = tuple((b.name, b.size) for b in spec.blocks if b.start < spec.policy_size)
-    if action_mode == "residual":
+    if uses_reference(action_mode):
         blocks += (RESIDUAL_OBSERVATION_BLOCK,)
     return PolicyMetadata(
         joint_names=spec.joint_names,

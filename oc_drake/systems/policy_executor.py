@@ -8,7 +8,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, EventStatus, LeafSystem, State
 
-from oc_drake.actions import active_object_pose, joint_targets
+from oc_drake.actions import ACTION_MODES, active_object_pose, joint_targets, uses_reference
 from oc_drake.assist import AssistedController
 from oc_drake.errors import InvalidPolicyError
 from oc_drake.models import g1
@@ -24,6 +24,7 @@ from oc_drake.observation import (
 from oc_drake.plan import Plan
 from oc_drake.policy.metadata import check_matches, executor_metadata
 from oc_drake.policy.onnx_policy import OnnxPolicy, load_policy
+from oc_drake.standing import balance_torques
 from oc_drake.state import ObjectStates, RobotSnapshot
 from oc_drake.systems.contact_flow_sampler import control_tick, plan_flow
 from oc_drake.systems.profiling import timed_callback
@@ -38,12 +39,13 @@ def load_executor_policy(path: Path | str) -> OnnxPolicy:
         InvalidPolicyError: as `oc_drake.policy.onnx_policy.load_policy`; a file in neither mode's
             layout is refused against the layout of the mode it names.
     """
-    try:
-        return load_policy(path)
-    except InvalidPolicyError as e:
-        if e.field != "metadata.action_mode":  # check_matches compares the mode first
-            raise
-    return load_policy(path, expected=executor_metadata("residual"))
+    for mode in ACTION_MODES:
+        try:
+            return load_policy(path, expected=executor_metadata(mode))
+        except InvalidPolicyError as e:
+            if e.field != "metadata.action_mode" or mode == ACTION_MODES[-1]:  # check_matches compares the mode first
+                raise
+    raise AssertionError("unreachable")
 
 
 class PolicyExecutor(LeafSystem):
@@ -153,7 +155,7 @@ class PolicyExecutor(LeafSystem):
             history = push_history(self.history(context), frame)
         obs = policy_observation(plan_flow(plan, robot, tick), history)
         k = plan.frame(tick)
-        if self.action_mode == "residual":
+        if uses_reference(self.action_mode):
             obs = np.concatenate([obs, residual_extras(plan.reference.joint_positions, k)])
         return obs, history, plan, k
 
@@ -161,13 +163,30 @@ class PolicyExecutor(LeafSystem):
     def _Update(self, context: Context, state: State) -> EventStatus:
         obs, history, plan, k = self._observe(context)
         action = self._policy(obs)
-        if self.action_mode == "residual":
+        if uses_reference(self.action_mode):
             reference = plan.reference
+            frame = min(max(k, 0), reference.num_frames - 1)
+            command = self._controller(reference, k)
+            feedforward = command.feedforward
+            if self.action_mode == "balanced":
+                robot = expect(self.robot_input.Eval(context), RobotSnapshot, "robot")
+                s = robot.state
+                balance = balance_torques(
+                    s.base_position,
+                    s.base_quaternion,
+                    s.base_linear_velocity,
+                    s.base_angular_velocity,
+                    s.joint_positions,
+                    s.joint_velocities,
+                    command.pelvis,
+                    reference.joint_positions[frame],
+                    reference.contacts[frame, 2:4],
+                    robot.bodies.positions[3:5],
+                    reference.body_positions[frame, 3:5],
+                )
+                feedforward = feedforward + balance[0]
             targets = joint_targets(
-                action,
-                "residual",
-                reference_positions=reference.joint_positions[min(max(k, 0), reference.num_frames - 1)],
-                feedforward=self._controller(reference, k).feedforward,
+                action, self.action_mode, reference_positions=reference.joint_positions[frame], feedforward=feedforward
             )
         else:
             targets = joint_targets(action, "absolute")

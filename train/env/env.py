@@ -35,7 +35,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from oc_drake.actions import ACTION_MODES, joint_targets
+from oc_drake.actions import ACTION_MODES, joint_targets, uses_reference
 from oc_drake.adapters import MujocoRobotAdapter
 from oc_drake.assist import AssistGains
 from oc_drake.contact_flow import OFFSETS, FlowTargets, sample_flow_vector, torso_pose
@@ -53,6 +53,7 @@ from oc_drake.observation import (
     residual_extras,
 )
 from oc_drake.spatial import quat_to_rotation, rotation_to_quat
+from oc_drake.standing import balance_torques
 from oc_drake.state import BodyPoses, RobotState
 from oc_drake.timing import CONTROL_PERIOD_S, PHYSICS_TIME_STEP_S, SUBSTEPS
 from train.env.amp import AMP_FRAME_SIZE, AMP_HISTORY, ExpertMotion, amp_frame, sample_expert_windows
@@ -68,6 +69,9 @@ EXPERT_SEED_OFFSET = 0x414D50
 """The expert windows' generator is seeded with (`EnvConfig.seed`, this): its draws leave the env's own stream alone."""
 
 _CONTACT_COLUMNS = slice(45, 49)
+_FOOT_CONTACT_COLUMNS = slice(47, 49)
+_FOOT_POSITION_COLUMNS = np.r_[27:30, 36:39]
+"""The frames' ankle-roll positions (left, right): `FlowTargets` packs position 3 and 6D rotation per tracked body."""
 """The contact flags in a `FlowTargets` frame (after the 5 bodies' 9 values)."""
 
 
@@ -486,7 +490,7 @@ class TrackingEnv:
                     f"episode for world {w}: object_poses has shape {ep.object_poses.shape}, the backend's scene has "
                     f"{L.num_objects} movable objects ({', '.join(L.object_names) or 'none'})"
                 )
-            if self.cfg.action_mode == "residual" and not ep.track.has_feedforward:
+            if uses_reference(self.cfg.action_mode) and not ep.track.has_feedforward:
                 raise ValueError(
                     f"episode for world {w}: its track has no feedforward (ReferenceTrack.kinematic), which residual "
                     "actions need: build the source with feedforward=True"
@@ -510,10 +514,28 @@ class TrackingEnv:
     def _targets(self, actions: FloatArray, worlds: IntArray | None = None) -> FloatArray:
         """(W, 29) PD targets, canonical order, of ``actions`` (W, 29) in worlds ``worlds`` (all by default) at their ticks."""
         rows = np.arange(self.num_envs) if worlds is None else worlds
-        if self.cfg.action_mode == "residual":
+        if uses_reference(self.cfg.action_mode):
             k = self._tick[rows]
+            feedforward = self._refs.feedforward[rows, k]
+            if self.cfg.action_mode == "balanced" and worlds is None:
+                # The balance prior, from the state the policy observed at this tick (as the Drake executor's update
+                # reads it). The targets held before an episode's first tick carry none (Drake's start at the nominal pose).
+                s = self._state
+                feedforward = feedforward + balance_torques(
+                    s.base_position,
+                    s.base_quaternion,
+                    s.base_linear_velocity,
+                    s.base_angular_velocity,
+                    s.joint_positions,
+                    s.joint_velocities,
+                    self._refs.pelvis[rows, k],
+                    self._refs.joints[rows, k],
+                    self._refs.frames[rows, k, _FOOT_CONTACT_COLUMNS],
+                    self._feet,
+                    self._refs.frames[rows, k][:, _FOOT_POSITION_COLUMNS].reshape(-1, 2, 3),
+                )
             return joint_targets(
-                actions, "residual", reference_positions=self._refs.joints[rows, k], feedforward=self._refs.feedforward[rows, k]
+                actions, self.cfg.action_mode, reference_positions=self._refs.joints[rows, k], feedforward=feedforward
             )
         return joint_targets(actions, "absolute") + self._default_offset[rows]
 
@@ -542,6 +564,8 @@ class TrackingEnv:
     def _observe(self, m: dict[str, Any], worlds_reset: IntArray) -> dict[str, torch.Tensor]:
         """Observations of every world from the measurement ``m``; the history restarts in ``worlds_reset``."""
         state, bodies = m["state"], m["bodies"]
+        self._state = state  # what the next step's balance prior reads
+        self._feet = bodies.positions[:, 3:5].copy()
         obj = ObjectPose(m["object_pose"][:, :3], m["object_pose"][:, 3:], self._half_extents, m["present"])
         with self._timed("observation"):
             observed = state
@@ -557,7 +581,7 @@ class TrackingEnv:
             flow = sample_flow_vector(self._refs.targets(), self._tick, p_WT, R_WT)
         with self._timed("observation"):
             policy = policy_observation(flow, self._history)
-            if self.cfg.action_mode == "residual":  # the reference's joints at the flow offsets follow
+            if uses_reference(self.cfg.action_mode):  # the reference's joints at the flow offsets follow
                 policy = np.concatenate([policy, residual_extras(self._refs.joints, self._tick, self._refs.length)], axis=-1)
             critic = np.concatenate([policy, critic_extras(state, bodies, flow)], axis=-1)
             self._arrays = {"policy": policy, "critic": critic}

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import torch
 
+from oc_drake.actions import uses_reference
 from oc_drake.models.mujoco_builder import build_mujoco_model
 from oc_drake.models.scene import scene_from_dict
 from oc_drake.timing import CONTROL_PERIOD_S
@@ -68,7 +69,7 @@ def make_tracking_env(
     """
     if task not in TASKS:
         raise ValueError(f"env.task: expected one of {', '.join(TASKS)}, got {task!r}")
-    residual = action_mode == "residual"
+    residual = uses_reference(action_mode)
     duration_s = episode_length * CONTROL_PERIOD_S
     source: EpisodeSource
     scene = scene_from_dict({"name": task})

@@ -1,0 +1,161 @@
+"""The ``balanced`` action mode's prior (`oc_drake.standing.balance_torques`): hand-computed values, and what it does.
+
+A zero action in ``balanced`` mode stands where the same zero action in ``residual`` mode falls (the G1's ankle gains
+are too soft for PD alone), in the MuJoCo training env and in the Drake diagram.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from oc_drake.actions import ACTION_MODES, joint_targets, residual_targets, uses_reference
+from oc_drake.models import g1
+from oc_drake.spatial import yaw_quaternion
+from oc_drake.standing import BalanceGains, balance_torques
+
+AP = [g1.JOINT_INDEX["left_ankle_pitch_joint"], g1.JOINT_INDEX["right_ankle_pitch_joint"]]
+AR = [g1.JOINT_INDEX["left_ankle_roll_joint"], g1.JOINT_INDEX["right_ankle_roll_joint"]]
+WP, WR = g1.JOINT_INDEX["waist_pitch_joint"], g1.JOINT_INDEX["waist_roll_joint"]
+Q = g1.NOMINAL_POSES["knees_bent"]
+FEET = np.array([[0.0, 0.12, 0.035], [0.0, -0.12, 0.035]])
+
+
+def _reference(yaw: float = 0.0, position=(0.0, 0.0, 0.75), velocity=(0.0, 0.0, 0.0)) -> np.ndarray:
+    return np.concatenate([position, yaw_quaternion(yaw), velocity, np.zeros(3)])
+
+
+def _torques(*, p=(0.0, 0.0, 0.75), v=(0.0, 0.0, 0.0), yaw=0.0, ref=None, feet=(1.0, 1.0), foot_positions=FEET, ref_feet=FEET):
+    return balance_torques(
+        np.array(p), yaw_quaternion(yaw), np.array(v), np.zeros(3), Q, np.zeros(29),
+        _reference(yaw) if ref is None else ref, Q, np.array(feet), foot_positions, ref_feet,
+    )[0]  # fmt: skip
+
+
+def test_on_the_reference_at_rest_there_is_no_feedback():
+    np.testing.assert_array_equal(_torques(), np.zeros(29))
+
+
+def test_a_pelvis_ahead_of_the_reference_loads_both_ankles_pitch_by_kp_per_metre_and_kd_per_metre_per_second():
+    g = BalanceGains()
+    tau = _torques(p=(0.01, 0.0, 0.75), v=(0.1, 0.0, 0.0))
+    np.testing.assert_allclose(tau[AP], [g.kp_pitch * 0.01 + g.kd_pitch * 0.1] * 2, rtol=1e-12)  # 4 + 6 N m each
+    assert np.count_nonzero(tau) == 2
+
+
+def test_sideways_goes_to_the_ankle_rolls_with_the_opposite_sign_and_in_the_references_heading_frame():
+    g = BalanceGains()
+    # The reference faces +y (yaw 90 degrees): a pelvis 1 cm toward -x lies 1 cm to the reference's left (+y in its frame).
+    tau = _torques(p=(-0.01, 0.0, 0.75), yaw=np.pi / 2, ref=_reference(np.pi / 2))
+    np.testing.assert_allclose(tau[AR], [-g.kp_roll * 0.01] * 2, rtol=1e-9)
+    np.testing.assert_allclose(tau[AP], [0.0, 0.0], atol=1e-12)
+
+
+def test_one_foot_in_contact_carries_both_shares_and_the_other_ankle_none():
+    g = BalanceGains()
+    tau = _torques(p=(0.0, 0.02, 0.75), feet=(0.0, 1.0))
+    np.testing.assert_allclose(tau[AR], [0.0, -2 * g.kp_roll * 0.02], rtol=1e-12)
+
+
+def test_the_error_is_relative_to_the_feet_not_the_world():
+    # Robot and feet 5 cm ahead of the plan together: the pelvis stands over its own feet as planned.
+    shifted = FEET + np.array([0.05, 0.0, 0.0])
+    np.testing.assert_allclose(_torques(p=(0.05, 0.0, 0.75), foot_positions=shifted), np.zeros(29), atol=1e-12)
+    # With one foot in contact only that foot counts as the support.
+    left_moved = FEET + np.array([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0]])
+    np.testing.assert_allclose(_torques(feet=(1.0, 0.0), foot_positions=left_moved), np.zeros(29), atol=1e-12)
+
+
+def test_the_waist_holds_the_torso_against_a_pelvis_pitch():
+    g = BalanceGains()
+    pitch = 0.05
+    quat = np.array([np.cos(pitch / 2), 0.0, np.sin(pitch / 2), 0.0])
+    tau = balance_torques(
+        np.array([0, 0, 0.75]), quat, np.zeros(3), np.zeros(3), Q, np.zeros(29), _reference(), Q, np.ones(2), FEET, FEET
+    )[0]
+    assert tau[WP] == pytest.approx(-g.kp_torso * np.sin(pitch), rel=1e-12)
+    assert tau[WR] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_batched_rows_equal_single_calls():
+    rng = np.random.default_rng(0)
+    n = 5
+    args = (
+        rng.normal(0, 0.05, (n, 3)), np.tile([1.0, 0, 0, 0], (n, 1)), rng.normal(0, 0.1, (n, 3)), rng.normal(0, 0.1, (n, 3)),
+        np.tile(Q, (n, 1)), rng.normal(0, 0.1, (n, 29)), np.tile(_reference(), (n, 1)), np.tile(Q, (n, 1)),
+        rng.integers(0, 2, (n, 2)).astype(float), np.tile(FEET, (n, 1, 1)), np.tile(FEET, (n, 1, 1)),
+    )  # fmt: skip
+    batched = balance_torques(*args)
+    for i in range(n):
+        np.testing.assert_allclose(batched[i], balance_torques(*(a[i] for a in args))[0], rtol=0, atol=1e-12)
+
+
+def test_balanced_mode_maps_like_residual_and_carries_the_residual_observation():
+    from oc_drake.policy.metadata import RESIDUAL_OBSERVATION_BLOCK, executor_metadata
+
+    assert (
+        "balanced" in ACTION_MODES
+        and uses_reference("balanced")
+        and uses_reference("residual")
+        and not uses_reference("absolute")
+    )
+    a = np.linspace(-1, 1, 29)
+    tau = np.linspace(0, 5, 29)
+    np.testing.assert_array_equal(
+        joint_targets(a, "balanced", reference_positions=Q, feedforward=tau), residual_targets(a, Q, tau)
+    )
+    md = executor_metadata("balanced")
+    assert md.action_mode == "balanced" and md.observation_blocks[-1] == RESIDUAL_OBSERVATION_BLOCK
+    assert md.input_size == executor_metadata("residual").input_size == 1548
+
+
+def _zero_policy(mode: str, path):
+    import torch
+
+    from oc_drake.policy.metadata import executor_metadata
+    from oc_drake.policy.model import export_onnx
+
+    md = executor_metadata(mode)
+    linear = torch.nn.Linear(md.input_size, md.output_size)
+    torch.nn.init.zeros_(linear.weight)
+    torch.nn.init.zeros_(linear.bias)
+    return export_onnx(linear, path, md)
+
+
+def test_a_zero_balanced_policy_stands_in_the_drake_diagram_where_a_zero_residual_one_falls(tmp_path):
+    from oc_drake.run import run_task
+    from oc_drake.tasks.locomotion import locomotion_scenario
+
+    scene, task = locomotion_scenario("stand", 2000, duration_s=4.0)
+    upright = {}
+    for mode in ("balanced", "residual"):
+        policy = _zero_policy(mode, tmp_path / f"{mode}.onnx")
+        summary = run_task(
+            scene, task, executor="policy", checkpoint=policy, out_dir=tmp_path / mode, seed=2000, max_time_s=4.0, progress=False
+        )
+        assert summary["assist_impulse_Ns"] == 0.0
+        upright[mode] = summary["upright_throughout"]
+        assert json.loads((tmp_path / mode / "summary.json").read_text())["upright_throughout"] == upright[mode]
+    assert upright == {"balanced": True, "residual": False}
+
+
+def test_a_zero_balanced_action_stands_in_the_training_env_where_a_zero_residual_one_falls():
+    import torch
+
+    from train.env.factory import make_tracking_env
+
+    falls = {}
+    for mode in ("balanced", "residual"):
+        env = make_tracking_env(
+            task="stand", num_envs=8, seed=3, action_mode=mode, episode_length=250, assist=False, randomization=False, threads=1
+        )
+        env.reset()
+        count = 0
+        for _ in range(250):  # 5 s
+            _, _, dones, extras = env.step(torch.zeros(8, 29))
+            count += int((dones.numpy().astype(bool) & ~extras["time_outs"].numpy().astype(bool)).sum())
+        falls[mode] = count
+    assert falls["balanced"] == 0
+    assert falls["residual"] >= 8  # every world falls at least once
