@@ -20,6 +20,7 @@ import argparse
 import os
 import stat
 import sys
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -86,25 +87,27 @@ def read_checkpoint(path: Path) -> Mapping[str, Any]:
     return state
 
 
-def export_checkpoint(checkpoint: Path, out: Path) -> dict[str, Any]:
-    """Write the actor of ``checkpoint`` to the policy file ``out``; what was written (iteration, recipe, mode, sizes).
+def actor_from_checkpoint(path: Path) -> tuple[Mapping[str, Any], Any, Any]:
+    """The checkpoint at ``path`` (`read_checkpoint`), its validated config and its actor, rebuilt as the runner builds it.
+
+    Returns:
+        (the checkpoint's entries, its `train.configs.TrainConfig`, its `train.networks.Actor` with the weights loaded).
 
     Raises:
-        UsageError: for ``--checkpoint`` (see `read_checkpoint`; a config or weights that do not
-            make an actor; an actor whose input size is not its action mode's layout) or ``--out``.
+        UsageError: for ``--checkpoint``: see `read_checkpoint`; a config that is not a training config; weights that
+            do not fit the config's network.
     """
     from oc_drake.models import g1
-    from oc_drake.policy.metadata import executor_metadata
-    from oc_drake.policy.model import export_onnx
     from train import configs
     from train.networks import G1_LAYOUT, Actor, BodySpec, layout_for
 
-    _check_out(out)
-    state = read_checkpoint(checkpoint)
+    with warnings.catch_warnings():  # torch warns about a pickle's protocol before refusing it: the error says enough
+        warnings.simplefilter("ignore")
+        state = read_checkpoint(path)
     try:
         cfg = configs.validate(configs.from_json(state["config"]))
     except (OcDrakeError, ValueError, TypeError, KeyError) as e:
-        raise _bad(checkpoint, f"its config is not a training config ({_first_line(e)})") from None
+        raise _bad(path, f"its config is not a training config ({_first_line(e)})") from None
     net = cfg.network
     spec = BodySpec(net.kind, net.width, net.layers, net.heads, net.feedforward, tuple(net.hidden))
     try:
@@ -112,7 +115,22 @@ def export_checkpoint(checkpoint: Path, out: Path) -> dict[str, Any]:
         actor = Actor(layout, spec, actions=g1.NUM_JOINTS, init_std=net.init_std, normalize=net.obs_normalization)
         actor.load_state_dict(dict(state["actor"]))
     except (RuntimeError, ValueError, TypeError) as e:
-        raise _bad(checkpoint, f"its actor weights do not fit its config's network ({_first_line(e)})") from None
+        raise _bad(path, f"its actor weights do not fit its config's network ({_first_line(e)})") from None
+    return state, cfg, actor
+
+
+def export_checkpoint(checkpoint: Path, out: Path) -> dict[str, Any]:
+    """Write the actor of ``checkpoint`` to the policy file ``out``; what was written (iteration, recipe, mode, sizes).
+
+    Raises:
+        UsageError: for ``--checkpoint`` (see `actor_from_checkpoint`; an actor whose input size is not its action
+            mode's layout) or ``--out``.
+    """
+    from oc_drake.policy.metadata import executor_metadata
+    from oc_drake.policy.model import export_onnx
+
+    _check_out(out)
+    state, cfg, actor = actor_from_checkpoint(checkpoint)
     module = actor.export_module()
     metadata = executor_metadata(cfg.env.action_mode)
     if module.obs_size != metadata.input_size:

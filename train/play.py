@@ -32,7 +32,6 @@ import os
 import re
 import stat
 import sys
-import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -151,12 +150,6 @@ class PlayPolicy:
     source: dict[str, Any]
 
 
-def _first_line(error: BaseException, limit: int = 160) -> str:
-    lines = [line.strip() for line in str(error).strip().splitlines() if line.strip()]
-    text = lines[0] if lines else type(error).__name__
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
 def _is_torch_archive(path: Path) -> bool:
     """Whether ``path`` starts as ``torch.save`` writes (a zip, or a legacy pickle)."""
     try:
@@ -170,31 +163,12 @@ def _is_torch_archive(path: Path) -> bool:
 def _checkpoint_policy(path: Path) -> PlayPolicy:
     import torch
 
-    from oc_drake.models import g1
-    from train import configs
-    from train.export import read_checkpoint
-    from train.networks import Actor, BodySpec, layout_for
+    from train.export import actor_from_checkpoint
 
-    with warnings.catch_warnings():  # torch warns about a pickle's protocol before refusing it: the error says enough
-        warnings.simplefilter("ignore")
-        state = read_checkpoint(path)
+    state, cfg, actor = actor_from_checkpoint(path)
     where = str(path)
-    try:
-        cfg = configs.validate(configs.from_json(state["config"]))
-    except (OcDrakeError, ValueError, TypeError, KeyError) as e:
-        raise UsageError("--checkpoint", f"{where!r}: its config is not a training config ({_first_line(e)})") from None
-    net = cfg.network
-    spec = BodySpec(net.kind, net.width, net.layers, net.heads, net.feedforward, tuple(net.hidden))
-    try:
-        actor = Actor(
-            layout_for(cfg.env.action_mode), spec, actions=g1.NUM_JOINTS, init_std=net.init_std, normalize=net.obs_normalization
-        )
-        actor.load_state_dict(dict(state["actor"]))
-    except (RuntimeError, ValueError, TypeError) as e:
-        raise UsageError(
-            "--checkpoint",
-            f"{where!r}: its actor does not fit the tracking env's {cfg.env.action_mode} layout ({_first_line(e)})",
-        ) from None
+    if cfg.env.kind != "tracking":
+        raise UsageError("--checkpoint", f"{where!r}: its actor was trained on the {cfg.env.kind} env, not the tracking env")
     module = actor.export_module()
 
     def act(obs: torch.Tensor) -> torch.Tensor:
