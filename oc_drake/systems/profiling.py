@@ -1,32 +1,75 @@
-"""Wall time spent in each system's callbacks, for the run summary's timing table.
+"""Wall time spent in each system's callbacks, for the run summary's timing table, and when each ran.
 
 Callbacks decorated with `timed_callback` record their duration into the timer made active by
 `timing()` (none by default: then they cost one global lookup). The timer is a diagnostic of one
 process, not part of any system's state, so it does not break context cloning or resets.
+
+``timing(trace_until_s=T)`` also records every call up to simulated time ``T`` as a `CallbackCall`
+(the context's time, the system, the callback), in the order the simulator ran them: the schedule
+of the diagram's events as executed (the plant's own step is not one of these callbacks).
 """
 
 from __future__ import annotations
 
 import functools
+import math
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import numpy as np
 
+from oc_drake.errors import UsageError
+
 F = TypeVar("F", bound=Callable[..., Any])
+
+TRACE_TOLERANCE_S = 1e-9
+"""A call at most this much after ``trace_until_s`` is still traced (event times are sums of floats), s."""
+
+
+@dataclass(frozen=True)
+class CallbackCall:
+    """One traced callback.
+
+    Attributes:
+        time_s: the simulated time of the context it ran on, s.
+        system: the system's name.
+        callback: the method's name (``_Update``, ``_UpdateServo``, ``_Publish``, ...).
+    """
+
+    time_s: float
+    system: str
+    callback: str
 
 
 class CallbackTimer:
-    """Durations of system callbacks by system name."""
+    """Durations of system callbacks by system name, and optionally the calls themselves up to a simulated time.
 
-    def __init__(self) -> None:
+    Args:
+        trace_until_s: record every call up to this simulated time in `calls` (s, finite, at least 0);
+            ``None`` records none.
+
+    Raises:
+        UsageError: naming ``trace_until_s`` when it is negative or not finite.
+    """
+
+    def __init__(self, *, trace_until_s: float | None = None) -> None:
+        if trace_until_s is not None and not (math.isfinite(trace_until_s) and trace_until_s >= 0.0):
+            raise UsageError("trace_until_s", f"must be a finite time of at least 0 s, got {trace_until_s!r}")
         self.samples: dict[str, list[float]] = {}
+        self.trace_until_s = trace_until_s
+        self.calls: list[CallbackCall] = []
 
     def add(self, name: str, seconds: float) -> None:
         """Record one callback of system ``name``."""
         self.samples.setdefault(name, []).append(seconds)
+
+    def record(self, name: str, callback: str, time_s: float) -> None:
+        """Trace one call of ``callback`` of system ``name`` at simulated time ``time_s`` (if within `trace_until_s`)."""
+        if self.trace_until_s is not None and time_s <= self.trace_until_s + TRACE_TOLERANCE_S:
+            self.calls.append(CallbackCall(time_s, name, callback))
 
     def summary(self) -> dict[str, dict[str, float]]:
         """Per system: calls, mean and p95 duration (ms), total (s)."""
@@ -54,10 +97,14 @@ _ACTIVE: CallbackTimer | None = None
 
 
 @contextmanager
-def timing() -> Iterator[CallbackTimer]:
-    """Make a new timer active for the ``with`` block and give it to the caller."""
+def timing(*, trace_until_s: float | None = None) -> Iterator[CallbackTimer]:
+    """Make a new timer active for the ``with`` block and give it to the caller.
+
+    Args:
+        trace_until_s: also record each call up to this simulated time (`CallbackTimer.calls`), s.
+    """
     global _ACTIVE
-    previous, _ACTIVE = _ACTIVE, CallbackTimer()
+    previous, _ACTIVE = _ACTIVE, CallbackTimer(trace_until_s=trace_until_s)
     try:
         yield _ACTIVE
     finally:
@@ -72,6 +119,8 @@ def timed_callback(fn: F) -> F:
         timer = _ACTIVE
         if timer is None:
             return fn(self, *args)
+        if timer.trace_until_s is not None and args:
+            timer.record(self.get_name(), fn.__name__, float(args[0].get_time()))  # args[0]: the callback's context
         start = time.perf_counter()
         try:
             return fn(self, *args)
