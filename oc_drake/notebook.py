@@ -77,20 +77,20 @@ def inline_html(document: str, *, height_px: int = 480) -> str:
     """An ``<iframe>`` that shows the HTML ``document`` (a Meshcat recording, a ``replay.html``) in a notebook cell.
 
     The document goes into the frame's ``srcdoc`` attribute, escaped, so it needs no server and no
-    file beside the notebook: a notebook saved with its outputs shows it anywhere.
+    file beside the notebook: a notebook saved with its outputs shows it anywhere. The frame sits in
+    a ``<div>``: IPython warns about HTML that starts with an ``<iframe>``.
 
     Args:
         document: a whole HTML document.
         height_px: the frame's height in pixels (its width is the cell's).
 
     Returns:
-        The ``<iframe>`` element as HTML text (``IPython.display.HTML(inline_html(...))`` shows it).
+        The ``<iframe>`` element in a ``<div>``, as HTML text (``IPython.display.HTML(inline_html(...))`` shows it).
 
     Raises:
         UsageError: naming ``height_px`` when it is not a positive integer.
     """
     if isinstance(height_px, bool) or not isinstance(height_px, int) or height_px <= 0:
         raise UsageError("height_px", f"must be a positive integer, got {height_px!r}")
-    return (
-        f'<iframe srcdoc="{html.escape(document, quote=True)}" style="width: 100%; height: {height_px}px; border: none"></iframe>'
-    )
+    frame = f'<iframe srcdoc="{html.escape(document, quote=True)}" style="width: 100%; height: {height_px}px; border: none">'
+    return f"<div>{frame}</iframe></div>"
