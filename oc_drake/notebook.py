@@ -23,8 +23,9 @@ QUICK_ENV = "OC_DRAKE_NOTEBOOK_QUICK"
 """The environment variable that shrinks every notebook's loops: ``1`` quick, ``0`` or unset the real thing."""
 RUNS_ENV = "OC_DRAKE_NOTEBOOK_RUNS"
 """The environment variable naming the folder the notebooks' runs go under (default `DEFAULT_RUNS_DIR`)."""
-DEFAULT_RUNS_DIR = RUNS_DIR / "notebooks"
-"""Where the notebooks' runs go when `RUNS_ENV` is unset, relative to the notebook's folder (git ignores ``runs/``)."""
+DEFAULT_RUNS_DIR = RUNS_DIR
+"""Where the notebooks' runs go when `RUNS_ENV` is unset: ``runs/`` of the current folder, which in Jupyter is the
+notebook's own (``notebooks/runs/``, which git ignores)."""
 
 _TRUE = ("1", "true", "yes", "on")
 _FALSE = ("", "0", "false", "no", "off")
@@ -61,7 +62,7 @@ def run_folder(name: str, environ: Mapping[str, str] | None = None) -> Path:
 
     Returns:
         The folder, made and empty: under `RUNS_ENV` when it is set and not empty, else under
-        `DEFAULT_RUNS_DIR` (relative to the current folder, the notebook's own when it runs in Jupyter).
+        `DEFAULT_RUNS_DIR`.
 
     Raises:
         UsageError: naming `RUNS_ENV`, when it names something that is not a folder.

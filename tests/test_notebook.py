@@ -50,10 +50,10 @@ def test_a_run_folder_is_made_under_the_folder_the_variable_names(tmp_path):
     assert first.name.endswith("-logs") and not any(first.iterdir())
 
 
-def test_a_run_folder_goes_under_runs_notebooks_by_default(tmp_path, monkeypatch):
+def test_a_run_folder_goes_under_runs_of_the_current_folder_by_default(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    folder = run_folder("quickstart", {})
-    assert folder.parent == DEFAULT_RUNS_DIR and (tmp_path / "runs" / "notebooks" / folder.name).is_dir()
+    folder = run_folder("quickstart", {RUNS_ENV: ""})
+    assert folder.parent == DEFAULT_RUNS_DIR and (tmp_path / "runs" / folder.name).is_dir()
 
 
 def test_a_runs_variable_that_names_a_file_is_refused(tmp_path):
