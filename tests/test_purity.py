@@ -27,6 +27,7 @@ PURE = (
     "oc_drake.monitor",
     "oc_drake.observation",
     "oc_drake.plan",
+    "oc_drake.notebook",
     "oc_drake.policy.metadata",
     "oc_drake.proto.run_log",
     "oc_drake.proto.wire",
