@@ -105,7 +105,8 @@ def _drake_tick(built, simulator, state: RobotState, box: np.ndarray, tick: int)
     ex._Update(ex_context, updated.get_mutable_state())  # the tick's (unrestricted) update, into a copy
     update = updated.get_discrete_state()
     history = update.get_vector(int(ex._history)).value().copy()
-    np.testing.assert_array_equal(observation[FLOW_SIZE:], history)  # the update stores the history it observed
+    # the update stores the history it observed (a residual or balanced observation has the reference's joints after it)
+    np.testing.assert_array_equal(observation[FLOW_SIZE : FLOW_SIZE + history.size], history)
     action = update.get_vector(int(ex._action)).value().copy()
     desired = update.get_vector(int(ex._desired)).value().copy()
     return observation[:FLOW_SIZE], history, action, desired
@@ -328,3 +329,59 @@ def test_drake_feeds_the_policy_the_contact_flow_of_its_own_tick_as_the_env_does
     assert np.abs(flows[0]).max() > 0.1
     steps = [np.abs(b - a).max() for a, b in zip(flows[:3], flows[1:4], strict=True)]
     assert min(steps) > 1e-3, steps
+
+
+# ----------------------------------------------------------------------------------------------
+# The balanced action mode: the balance prior from the same state in both
+
+
+def _random_balanced_policy(path: Path) -> Path:
+    from oc_drake.policy.model import export_onnx
+
+    metadata = executor_metadata("balanced")
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        linear = torch.nn.Linear(metadata.input_size, metadata.output_size)
+        torch.nn.init.normal_(linear.weight, 0.0, 0.01)
+    return export_onnx(linear, path, metadata)
+
+
+def test_the_balanced_mode_gives_the_same_pd_targets_in_drake_and_in_the_env(scenario, mscene, tmp_path):
+    from oc_drake.actions import residual_targets
+
+    scene, goal = scenario
+    built = build_policy_loop(scene, single_skill_task(goal), checkpoint=_random_balanced_policy(tmp_path / "balanced.onnx"))
+    simulator = Simulator(built.diagram)
+    built.scene.set_initial_state(built.scene.plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()))
+    simulator.Initialize()
+    assert built.executor.action_mode == "balanced"
+    state, box = _random_state(np.random.default_rng(4))
+    plan = _plan(built, simulator)
+    tick = 50
+    _, _, action, desired = _drake_tick(built, simulator, state, box, tick)
+    reference = plan.reference
+    k = plan.frame(tick)
+    track = ReferenceTrack.of(reference, built.executor._controller)
+    episode = Episode(
+        robot=state,
+        object_poses=box[None],
+        reference=reference,
+        start_frame=k,
+        track=track,
+        active_object=0,
+        object_reference=reference.object_poses[:, reference.object_names.index("box")].copy(),
+        half_extents=np.array([scene.object("box").half_extents]),
+    )
+    steps: list = []
+
+    def reward(step):
+        steps.append(step)
+        return np.zeros(1)
+
+    env = TrackingEnv(CpuBackend([mscene], threads=0), _OneEpisode(episode), EnvConfig(action_mode="balanced"), reward=reward)
+    env.reset()
+    env.step(torch.as_tensor(action[None], dtype=torch.float32))
+    np.testing.assert_allclose(steps[0].joint_targets[0], desired[:29], rtol=0, atol=1e-9)
+    # The prior is in it: the targets are not the residual mode's (the random state is far off the reference).
+    residual = residual_targets(action, reference.joint_positions[k], track.feedforward[k])
+    assert np.abs(desired[:29] - residual).max() > 1e-2
