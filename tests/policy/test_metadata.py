@@ -196,7 +196,11 @@ INVALID = [
     (_json_with(kp=[1.0] * 28), "metadata.kp", "expected shape (29,), one per joint, found (28,)"),
     (_json_with(kd=["a"] * 29), "metadata.kd", "expected a list of numbers"),
     (_json_with(kp=[0.0] * 29), "metadata.kp", "expected positive values"),
-    (_json_with(action_mode="torque"), "metadata.action_mode", "expected one of 'absolute', 'residual', 'balanced', found 'torque'"),
+    (
+        _json_with(action_mode="torque"),
+        "metadata.action_mode",
+        "expected one of 'absolute', 'residual', 'balanced', found 'torque'",
+    ),
     (_json_with(joint_names=["a"] * 29), "metadata.joint_names", "expected distinct names, found ['a'] more than once"),
     (_json_with(joint_names="abc"), "metadata.joint_names", "expected a list of joint names"),
     (_json_with(observation_blocks=[["a", 1229.0]]), "metadata.observation_blocks[0]", "expected [name, positive size]"),

@@ -175,10 +175,9 @@ def test_a_kinematic_walk_to_ends_at_its_goal_and_succeeds(tmp_path):
 
 
 def test_an_assisted_walk_to_reaches_its_goal_in_physics(tmp_path):
-    from oc_drake.run import run_task
-
     from oc_drake.planning.goals import CfGenConfig
     from oc_drake.planning.walk import LOCOMOTION_STEP_LIMITS
+    from oc_drake.run import run_task
     from oc_drake.systems.closed_loop import ASSISTED_LIMITS
 
     scene, task = locomotion_scenario("walk-to", 0)  # a 1 m quasi-static walk with two turns, about 76 s
