@@ -62,6 +62,9 @@ RUN_DISTURBANCES = (*DISTURBANCES, "push")
 """What ``disturb`` may name: the object disturbances of `oc_drake.disturb` and the pelvis pushes."""
 SETTLE_S = 0.5
 """Simulated time after the task completes and the robot has stood up, s."""
+GIVE_UP_FALLEN_S = 3.0
+"""A physics run ends, failed, once the robot has not been upright (`robot_upright`) for this long: it cannot progress
+(nothing stands it up again), and the summary's ``gave_up`` says so instead of the run going on to its time limit."""
 CHUNK_S = 0.1
 """Simulated time per `Simulator.AdvanceTo` call of the run loop (progress bar, disturbances, the end check), s."""
 
@@ -189,6 +192,7 @@ def run_task(
     cf_context = loop.cf_gen.GetMyContextFromRoot(context)
     error: Exception | None = None
     keyboard_interrupt = False
+    gave_up: str | None = None
     # The timer is deactivated and the signal handlers restored however the run ends.
     with timing() as timer, stop_on_signals() as stop:
         start = time.perf_counter()
@@ -199,6 +203,7 @@ def run_task(
             simulator.Initialize()
             done_at = None
             transport_since: float | None = None
+            fallen_since: float | None = None
             t = 0.0
             while t < max_time_s - 1e-9 and stop.signal is None:
                 step = min(CHUNK_S, max_time_s - t)
@@ -213,6 +218,14 @@ def run_task(
                 status = loop.cf_gen.status(cf_context)
                 if due_push:
                     pushes.append(_push(loop, context, t, push_velocities[len(pushes)]))
+                if executor != "kinematic":
+                    if robot_upright(loop.cf_gen.robot_input.Eval(cf_context).state):
+                        fallen_since = None
+                    else:
+                        fallen_since = t if fallen_since is None else fallen_since
+                        if t - fallen_since >= GIVE_UP_FALLEN_S - 1e-9:
+                            gave_up = f"the robot fell: not upright from {fallen_since:.1f} s on"
+                            break
                 if isinstance(task, LocomotionTask):
                     # A stand lasts the run; a walk ends SETTLE_S into the hold that follows it.
                     if task.name == "walk-to" and isinstance(loop.planner, LocomotionPlanner):
@@ -260,6 +273,7 @@ def run_task(
         "seed": seed,
         "interrupted": interrupted_by is not None,
         "interrupted_by": interrupted_by,
+        "gave_up": gave_up,
     }
     events: list[list[Any]] = []
     try:

@@ -159,3 +159,26 @@ def test_a_zero_balanced_action_stands_in_the_training_env_where_a_zero_residual
         falls[mode] = count
     assert falls["balanced"] == 0
     assert falls["residual"] >= 8  # every world falls at least once
+
+
+def test_a_physics_run_whose_robot_fell_gives_up_instead_of_running_to_its_limit(tmp_path):
+    from oc_drake.run import GIVE_UP_FALLEN_S, run_task
+    from oc_drake.tasks.locomotion import locomotion_scenario
+
+    scene, task = locomotion_scenario("stand", 2000, duration_s=60.0)
+    policy = _zero_policy("residual", tmp_path / "residual.onnx")  # falls within about 2 s (the test above)
+    summary = run_task(
+        scene, task, executor="policy", checkpoint=policy, out_dir=tmp_path / "run", seed=2000, max_time_s=60.0, progress=False
+    )
+    assert summary["gave_up"] is not None and summary["gave_up"].startswith("the robot fell: not upright from ")
+    fell_at = float(summary["gave_up"].split("from ")[1].split(" s")[0])
+    assert 0.0 < fell_at < 5.0
+    assert summary["sim_time_s"] == pytest.approx(fell_at + GIVE_UP_FALLEN_S, abs=0.11)
+    assert summary["success"] is False and summary["upright_throughout"] is False and summary["interrupted"] is False
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["gave_up"] == summary["gave_up"]
+    # The same robot standing (a zero balanced policy) never gives up.
+    balanced = _zero_policy("balanced", tmp_path / "balanced.onnx")
+    summary = run_task(
+        scene, task, executor="policy", checkpoint=balanced, out_dir=tmp_path / "b", seed=2000, max_time_s=6.0, progress=False
+    )
+    assert summary["gave_up"] is None and summary["sim_time_s"] == pytest.approx(6.0)
