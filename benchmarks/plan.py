@@ -5,7 +5,10 @@ Figures per skill, over the first ``scenes`` random scenarios (`oc_drake.plannin
 diagram, so program construction is not timed), ``ik_solves`` (mean Drake IK solves per plan)
 and ``ik_ms`` (mean time inside SNOPT per plan). ``single_ik_ms``: one warm-started keyframe
 solve (feet and both hands, the grasp of a box 0.4 m ahead), the baseline measured in the same
-run; ``ratio`` = carry-box ``p95_ms / single_ik_ms``.
+run; ``ratio`` = carry-box ``p95_ms / single_ik_ms``. ``p50_cpu_ms``, ``p95_cpu_ms``: the same
+percentiles in this thread's CPU time (``time.thread_time``): on a machine shared with other work a
+niced process waits for a core, and the wall-clock figures then say more about the scheduler than
+about the planner (the goal is still judged on ``p95_ms``).
 """
 
 from __future__ import annotations
@@ -50,24 +53,27 @@ def run(*, repeat: int = 15, scenes: int | None = None) -> dict[str, Any]:
     single = _single_ik_ms(max(5, repeat))
     skills: dict[str, Any] = {}
     for skill in SKILLS:
-        times, solves, ik_ms, failures = [], [], [], 0
+        times, cpu, solves, ik_ms, failures = [], [], [], [], 0
         for seed in range(n):
             scene, goal = random_scenario(skill, seed)
             planner = CfGen(scene)
             robot, objects = robot_state_from_scene(scene), object_states_from_scene(scene)
             before_solves, before_s = planner.ik.stats.solves, planner.ik.stats.seconds
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.thread_time()
             try:
                 planner.plan(robot, objects, goal)
             except Exception:  # noqa: BLE001 - counted and reported, the benchmark goes on
                 failures += 1
                 continue
             times.append(time.perf_counter() - t)
+            cpu.append(time.thread_time() - c)
             solves.append(planner.ik.stats.solves - before_solves)
             ik_ms.append((planner.ik.stats.seconds - before_s) * 1e3)
         skills[skill] = {
             "p50_ms": round(float(np.percentile(times, 50) * 1e3), 1) if times else None,
             "p95_ms": round(float(np.percentile(times, 95) * 1e3), 1) if times else None,
+            "p50_cpu_ms": round(float(np.percentile(cpu, 50) * 1e3), 1) if cpu else None,
+            "p95_cpu_ms": round(float(np.percentile(cpu, 95) * 1e3), 1) if cpu else None,
             "ik_solves": round(float(np.mean(solves)), 1) if solves else None,
             "ik_ms": round(float(np.mean(ik_ms)), 1) if ik_ms else None,
             "plans": len(times),
