@@ -158,6 +158,35 @@ def _alpha_limits(start: Keyframe, end: Keyframe, limits: MotionLimits) -> tuple
 _OTG = Ruckig(1)
 
 
+def profile_positions(trajectory: Trajectory, times: FloatArray) -> FloatArray:
+    """Positions (N,) of a one-DoF ruckig ``trajectory`` at ``times`` (N,) s, all at once.
+
+    The same arithmetic as ``trajectory.at_time(t)[0][0]`` for each time (the same bits): a
+    rest-to-rest profile is 7 pieces of constant jerk; a time falls in the first piece whose
+    cumulative end lies after it, and the position is integrated from that piece's start as
+    ``p + t (v + t (a / 2 + t j / 6))``; from the end on, the final state is held (no jerk). A
+    trajectory with a braking pre-profile or several sections is evaluated by ``at_time``.
+    """
+    times = np.asarray(times, dtype=np.float64)
+    sections = trajectory.profiles
+    if len(sections) != 1 or len(sections[0]) != 1 or sections[0][0].brake.duration > 0.0:
+        return np.array([trajectory.at_time(float(t))[0][0] for t in times])
+    profile = sections[0][0]
+    t_sum = np.cumsum(np.asarray(profile.t, dtype=np.float64))
+    p, v, a, j = (np.asarray(x, dtype=np.float64) for x in (profile.p, profile.v, profile.a, profile.j))
+    piece = np.searchsorted(t_sum, times, side="right")
+    inside = piece < len(t_sum)
+    k = np.minimum(piece, len(t_sum) - 1)
+    since = times - np.where(k > 0, t_sum[np.maximum(k - 1, 0)], 0.0)
+    since = np.where(inside, since, times - t_sum[-1])
+    last = len(p) - 1
+    p0 = np.where(inside, p[k], p[last])
+    v0 = np.where(inside, v[k], v[last])
+    a0 = np.where(inside, a[k], a[last])
+    j0 = np.where(inside, j[k], 0.0)
+    return p0 + since * (v0 + since * (a0 / 2 + since * j0 / 6))
+
+
 def time_phase(
     start: Keyframe,
     end: Keyframe,
@@ -195,7 +224,7 @@ def time_phase(
     else:
         # Stretch ruckig's profile over the whole ticks (never faster than ruckig's optimum).
         stretch = trajectory.duration / (ticks * dt)
-        alpha = np.array([trajectory.at_time(min(tk * stretch, trajectory.duration))[0][0] for tk in t])
+        alpha = profile_positions(trajectory, np.minimum(t * stretch, trajectory.duration))
         alpha[-1] = 1.0
     return PhaseTiming(ticks * dt, ticks, np.clip(alpha, 0.0, 1.0))
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from ruckig import InputParameter, Result, Ruckig, Trajectory
 
 from oc_drake.errors import InvalidReferenceError
 from oc_drake.kinematics import ForwardKinematics
@@ -15,6 +16,7 @@ from oc_drake.reference import (
     TimeScaling,
     build_reference,
     hold_reference,
+    profile_positions,
     time_phase,
 )
 from oc_drake.spatial import quat_multiply, yaw_quaternion
@@ -37,6 +39,38 @@ def _finite_differences(x: np.ndarray, dt: float):
     a = np.diff(x, 2, axis=0) / dt**2
     j = np.diff(x, 3, axis=0) / dt**3
     return v, a, j
+
+
+def _unit_move(velocity: float, acceleration: float, jerk: float) -> Trajectory:
+    inp = InputParameter(1)
+    inp.current_position, inp.target_position = [0.0], [1.0]
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [velocity], [acceleration], [jerk]
+    trajectory = Trajectory(1)
+    assert Ruckig(1).calculate(inp, trajectory) in (Result.Working, Result.Finished)
+    return trajectory
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_profile_positions_are_ruckigs_own_positions_bit_for_bit(seed):
+    # Limits over four decades: profiles with and without their constant-velocity and
+    # constant-acceleration pieces; times before, at and past the end.
+    rng = np.random.default_rng(seed)
+    for _ in range(40):
+        trajectory = _unit_move(10 ** rng.uniform(-2, 1.5), 10 ** rng.uniform(-2, 2), 10 ** rng.uniform(-1, 3))
+        times = np.concatenate([[0.0], np.sort(rng.uniform(0.0, 1.2 * trajectory.duration, 60)), [trajectory.duration]])
+        expected = np.array([trajectory.at_time(float(t))[0][0] for t in times])
+        assert profile_positions(trajectory, times).tobytes() == expected.tobytes()
+
+
+def test_profile_positions_run_from_rest_to_the_target_within_the_limits():
+    trajectory = _unit_move(1.2, 3.0, 20.0)
+    dt = 1e-3
+    x = profile_positions(trajectory, np.arange(0.0, trajectory.duration + 0.1, dt))
+    assert x[0] == 0.0 and abs(x[-1] - 1.0) < 1e-12
+    v, a, j = _finite_differences(x, dt)
+    assert v.min() >= -1e-9 and v.max() <= 1.2 + 1e-6
+    assert np.abs(a).max() <= 3.0 + 1e-3 and np.abs(j).max() <= 20.0 + 1e-1
+    assert v.max() > 1.19  # it reaches its velocity limit: the profile is the time-optimal one
 
 
 @pytest.mark.parametrize("seed", range(10))

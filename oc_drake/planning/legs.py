@@ -287,6 +287,26 @@ def _feet_fk() -> ForwardKinematics:
     return ForwardKinematics((g1.LEFT_FOOT_BODY, g1.RIGHT_FOOT_BODY))
 
 
+FEET_CACHE_SIZE = 8
+"""How many configurations `foot_pose` remembers the feet of (the planner asks for the left then the right foot of one keyframe, often several times)."""
+_feet_cache: dict[bytes, tuple[FloatArray, FloatArray]] = {}
+
+
+def _feet_poses(pelvis_position: ArrayLike, pelvis_quaternion: ArrayLike, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Both feet's (2, 3) positions and (2, 3, 3) rotations (read-only), remembered by the exact bits of the inputs."""
+    parts = [np.ascontiguousarray(x, dtype=np.float64) for x in (pelvis_position, pelvis_quaternion, q)]
+    key = b"|".join([repr(x.shape).encode() + x.tobytes() for x in parts])
+    hit = _feet_cache.get(key)
+    if hit is not None:
+        return hit
+    p, R = _feet_fk()(*parts)
+    p.flags.writeable = R.flags.writeable = False
+    if len(_feet_cache) >= FEET_CACHE_SIZE:
+        _feet_cache.pop(next(iter(_feet_cache)))
+    _feet_cache[key] = (p, R)
+    return p, R
+
+
 def foot_pose(side: str, pelvis_position: ArrayLike, pelvis_quaternion: ArrayLike, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """World pose of ``<side>_ankle_roll_link`` by `ForwardKinematics`.
 
@@ -300,6 +320,6 @@ def foot_pose(side: str, pelvis_position: ArrayLike, pelvis_quaternion: ArrayLik
         ``p`` (3,) in m and ``R`` (3, 3), world frame.
     """
     _check_side(side)
-    p, R = _feet_fk()(pelvis_position, pelvis_quaternion, q)
+    p, R = _feet_poses(pelvis_position, pelvis_quaternion, q)
     k = SIDES.index(side)
-    return p[k], R[k]
+    return p[k].copy(), R[k].copy()

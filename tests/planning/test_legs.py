@@ -124,3 +124,29 @@ def test_bad_side_and_shapes_raise_value_errors():
         solve_leg("left", np.zeros(3), np.array([1.0, 0, 0, 0]), p, R, Q0[:12])
     with pytest.raises(ValueError, match="side"):
         foot_pose("up", np.zeros(3), np.array([1.0, 0, 0, 0]), Q0)
+
+
+def test_foot_pose_remembers_configurations_by_value_not_by_array():
+    # The cache is keyed by the inputs' bits: an array changed in place is a new configuration,
+    # and a caller writing into a returned pose does not reach the cached one.
+    fk = ForwardKinematics((g1.LEFT_FOOT_BODY, g1.RIGHT_FOOT_BODY))
+    pelvis_p, pelvis_q = _random_pelvis(np.random.default_rng(7))
+    q = Q0.copy()
+    first, _ = foot_pose("left", pelvis_p, pelvis_q, q)
+    first[:] = 99.0
+    q[g1.JOINT_INDEX["left_knee_joint"]] += 0.3
+    p, R = foot_pose("left", pelvis_p, pelvis_q, q)
+    p_fresh, R_fresh = fk(pelvis_p, pelvis_q, q)
+    assert np.array_equal(p, p_fresh[0]) and np.array_equal(R, R_fresh[0])
+    q[g1.JOINT_INDEX["left_knee_joint"]] -= 0.3
+    again, _ = foot_pose("left", pelvis_p, pelvis_q, q)
+    assert np.array_equal(again, fk(pelvis_p, pelvis_q, Q0)[0][0])
+    right, _ = foot_pose("right", pelvis_p, pelvis_q, q)
+    assert np.array_equal(right, fk(pelvis_p, pelvis_q, Q0)[0][1])
+
+
+def test_foot_pose_cache_stays_bounded():
+    pelvis_p, pelvis_q = _random_pelvis(np.random.default_rng(8))
+    for k in range(3 * legs.FEET_CACHE_SIZE):
+        foot_pose("right", pelvis_p, pelvis_q, Q0 + 1e-3 * k)
+    assert len(legs._feet_cache) <= legs.FEET_CACHE_SIZE
