@@ -168,7 +168,7 @@ class KeyframeBuilder:
             if not upright or alternatives
             else [self.nominal_at(guess)]
         )
-        for candidate in (guess, *fallbacks):
+        for candidate in nearest_first([guess, *fallbacks], self.palm_misses([guess, *fallbacks], targets)):
             start = Keyframe(
                 np.array([*stance_xy, candidate.pelvis_position[2]]),
                 candidate.pelvis_quaternion,
@@ -187,6 +187,25 @@ class KeyframeBuilder:
             )  # fmt: skip
         assert error is not None
         raise error
+
+    def palm_misses(self, candidates: Sequence[Keyframe], targets: KeyframeTargets) -> FloatArray:
+        """(N,) how far each candidate posture's palms are from ``targets``' palms, m (the farther palm).
+
+        Both are taken in the heading frame at the pelvis (a candidate at its own pelvis x, y and
+        yaw, the targets at the stance and the keyframe's yaw): the IK starts a candidate from
+        its joints and height at the stance, turned to the keyframe's heading.
+        """
+        if targets.hands is None:
+            return np.zeros(len(candidates))
+        wanted = _in_heading_frame(
+            np.array([h.palm_position for h in targets.hands]), np.asarray(targets.stance_xy, dtype=float), targets.yaw
+        )
+        misses = []
+        for kf in candidates:
+            palms = np.array(self.palms(kf))
+            have = _in_heading_frame(palms, kf.pelvis_position[:2], float(yaw_of_quat(kf.pelvis_quaternion)))
+            misses.append(float(np.linalg.norm(have - wanted, axis=1).max()))
+        return np.array(misses)
 
     @staticmethod
     def nominal_at(kf: Keyframe) -> Keyframe:
@@ -301,6 +320,24 @@ class KeyframeBuilder:
                 )
             q = sol.q
         return Keyframe(pelvis, quat, q, object_pose[None])
+
+
+def _in_heading_frame(points: FloatArray, xy: FloatArray, yaw: float) -> FloatArray:
+    """(N, 3) world points relative to (x, y, 0) in the frame turned by ``yaw`` about z."""
+    return (points - np.array([xy[0], xy[1], 0.0])) @ yaw_rotation(yaw)
+
+
+def nearest_first(candidates: Sequence[Keyframe], misses: FloatArray) -> list[Keyframe]:
+    """``candidates`` with the one of smallest ``misses`` moved to the front (the first on ties), the others in order.
+
+    A keyframe IK that starts from a posture whose palms are already near their targets
+    converges in fewer of its 20 iterations (a crouch a third to a half of the time of the standing
+    posture the walk ends in, measured on carry-box plans), and often at a lower cost.
+    """
+    if not len(candidates):
+        return []
+    best = int(np.argmin(misses))
+    return [candidates[best], *candidates[:best], *candidates[best + 1 :]]
 
 
 def pitch_only(q: FloatArray) -> FloatArray:

@@ -1,0 +1,85 @@
+"""Keyframe IK restarts: the start whose palms lie nearest the targets is tried first."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from oc_drake.models import g1
+from oc_drake.planning.anchors import HandAnchor
+from oc_drake.planning.goals import CfGenConfig
+from oc_drake.planning.ik import HandTarget, KeyframeTargets
+from oc_drake.planning.keyframes import NOMINAL_HEIGHT, KeyframeBuilder, nearest_first
+from oc_drake.reference import Keyframe
+from oc_drake.spatial import yaw_quaternion, yaw_rotation
+
+Q0 = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
+
+
+@pytest.fixture(scope="module")
+def builder() -> KeyframeBuilder:
+    return KeyframeBuilder(CfGenConfig(), warm=False)
+
+
+def _standing(x: float = 0.0, y: float = 0.0, yaw: float = 0.0, q: np.ndarray = Q0) -> Keyframe:
+    return Keyframe(np.array([x, y, NOMINAL_HEIGHT]), yaw_quaternion(yaw), q.copy(), np.zeros((1, 7)))
+
+
+def _targets(palms: tuple[np.ndarray, np.ndarray], stance_xy: np.ndarray, yaw: float) -> KeyframeTargets:
+    return KeyframeTargets(
+        stance_xy=stance_xy, yaw=yaw, left_foot=np.zeros(3), right_foot=np.zeros(3), foot_yaw=np.array([yaw, yaw]),
+        hands=(HandTarget(palms[0]), HandTarget(palms[1])),
+    )  # fmt: skip
+
+
+def test_nearest_first_moves_only_the_nearest_to_the_front():
+    a, b, c, d = (_standing(x=float(k)) for k in range(4))
+    assert nearest_first([a, b, c, d], np.array([0.3, 0.5, 0.1, 0.2])) == [c, a, b, d]
+    assert nearest_first([a, b, c], np.array([0.2, 0.2, 0.4])) == [a, b, c]  # ties keep the given order
+    assert nearest_first([], np.zeros(0)) == []
+
+
+def test_palm_misses_are_zero_for_the_same_posture_anywhere_and_turned(builder):
+    # Targets: the palms of a posture standing at (1, -2) facing 0.7 rad; the same joints at the
+    # origin facing 0 miss nothing (the IK starts a candidate at the stance, in the keyframe's heading).
+    q = Q0.copy()
+    q[g1.JOINT_INDEX["left_shoulder_pitch_joint"]] -= 0.6
+    there = _standing(1.0, -2.0, 0.7, q)
+    targets = _targets(builder.palms(there), np.array([1.0, -2.0]), 0.7)
+    misses = builder.palm_misses([_standing(q=q), _standing(q=Q0)], targets)
+    assert misses[0] < 1e-12
+    # The nominal arms: the left palm is where the lowered shoulder does not put it.
+    left_here = np.array(builder.palms(_standing(q=Q0))[0])
+    left_there = yaw_rotation(-0.7) @ (np.array(builder.palms(there)[0]) - np.array([1.0, -2.0, 0.0]))
+    assert misses[1] == pytest.approx(np.linalg.norm(left_here - left_there), abs=1e-12)
+
+
+def test_palm_misses_measure_the_farther_palm(builder):
+    kf = _standing(0.3, 0.2, -0.4)
+    left, right = builder.palms(kf)
+    shift = yaw_rotation(-0.4) @ np.array([0.0, 0.0, 0.05])  # straight up: the same in any heading
+    targets = _targets((left + shift, right - 2 * shift), np.array([0.3, 0.2]), -0.4)
+    assert builder.palm_misses([kf], targets)[0] == pytest.approx(0.10, abs=1e-12)
+
+
+def test_a_two_handed_keyframe_starts_from_the_nearest_candidate(builder, monkeypatch):
+    # A low grasp: the walk's standing posture is the guess, a crouch is an alternative; the crouch goes first.
+    crouch = builder.hands_keyframe(
+        _standing(), 0.0,
+        HandAnchor(
+            np.array([1.0, 0.0]), np.zeros(2), np.array([0.38, 0.17, 0.3]), np.array([0.38, -0.17, 0.3]),
+            np.array([0.0, -1.0, 0.0]), np.array([0.0, 1.0, 0.0]), 1,
+        ),
+        skill="test", phase="crouch", object_pose=np.zeros(7), balanced=True,
+    )  # fmt: skip
+    tried = []
+    solve = builder.ik.solve
+
+    def recording(targets, guess, **kw):
+        tried.append(guess.joint_positions.copy())
+        return solve(targets, guess, **kw)
+
+    monkeypatch.setattr(builder.ik, "solve", recording)
+    anchor = builder.anchor_at_palms(crouch, 0.0)
+    builder.hands_keyframe(_standing(), 0.0, anchor, skill="test", phase="grasp", object_pose=np.zeros(7), alternatives=[crouch])
+    assert np.array_equal(tried[0], crouch.joint_positions)
