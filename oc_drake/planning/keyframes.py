@@ -33,6 +33,8 @@ NOMINAL_HEIGHT = standing_base_height(g1.NOMINAL_POSES[g1.DEFAULT_POSE])
 """Pelvis height of the nominal standing pose with the soles on the floor, m."""
 STAND_TOLERANCE = 0.12
 """Largest joint deviation from the nominal pose (rad) that still counts as standing."""
+STAND_LEG_TOLERANCE = (0.0005, 0.005)
+"""Largest (position m, rotation rad) foot miss of a standing keyframe's leg IK before the Drake IK solves it (its own feet box is 0.5 mm, its sole tilt 0.01 rad)."""
 RELEASE_FALLBACKS: tuple[tuple[float, bool], ...] = (
     (PRE_GRASP_CLEARANCE, True),
     (PRE_GRASP_CLEARANCE / 2, True),
@@ -272,18 +274,39 @@ class KeyframeBuilder:
     # Standing (Drake IK, feet only)
 
     def stand_keyframe(self, guess: Keyframe, *, skill: str, phase: str, object_pose: FloatArray | None = None) -> Keyframe:
-        """Standing in the nominal posture with the feet where they are (feet-only IK)."""
+        """Standing in the nominal posture with the feet where they are.
+
+        The pelvis stands level at the nominal height over the feet's midpoint, facing the
+        pelvis heading of ``guess``, the upper body nominal, and the legs come from the numpy leg
+        IK (the feet flat at that heading, as the Drake IK would ask). Only when a leg cannot reach
+        its foot from there (feet far apart or out of line) does the Drake feet-only IK solve it,
+        with the pelvis free to sink 2 cm and pitch 0.05 rad.
+        """
         left_foot, right_foot = self.feet(guess)
         yaw = float(yaw_of_quat(guess.pelvis_quaternion))
         mid = (left_foot[:2] + right_foot[:2]) / 2
         h = float(NOMINAL_HEIGHT)
+        poses = guess.object_poses if object_pose is None else object_pose[None]
+        level = Keyframe(np.array([*mid, h]), yaw_quaternion(yaw), g1.NOMINAL_POSES[g1.DEFAULT_POSE].copy(), poses)
+        try:
+            return self.foot_keyframe(
+                level,
+                mid,
+                yaw,
+                right_foot,
+                left_foot,
+                skill=skill,
+                phase=phase,
+                object_pose=poses[0],
+                tolerance=STAND_LEG_TOLERANCE,
+            )
+        except PlanningError:
+            pass
         targets = KeyframeTargets(
             stance_xy=mid, yaw=yaw, left_foot=left_foot, right_foot=right_foot, foot_yaw=np.array([yaw, yaw]),
             pelvis_height=(h - 0.02, h + 0.005), pelvis_pitch=(-0.05, 0.05),
         )  # fmt: skip
-        nominal = Keyframe(np.array([*mid, h]), yaw_quaternion(yaw), g1.NOMINAL_POSES[g1.DEFAULT_POSE].copy(), guess.object_poses)
-        poses = guess.object_poses if object_pose is None else object_pose[None]
-        return self.ik.solve(targets, nominal, skill=skill, phase=phase, object_poses=poses)
+        return self.ik.solve(targets, level, skill=skill, phase=phase, object_poses=poses)
 
     def standing_phases(self, start: Keyframe) -> list[Phase]:
         """A ``stand`` phase when the robot is not in its nominal standing posture."""
@@ -306,15 +329,20 @@ class KeyframeBuilder:
         skill: str,
         phase: str,
         object_pose: FloatArray,
+        tolerance: tuple[float, float] = (0.005, 0.02),
     ) -> Keyframe:
-        """A keyframe with both feet at given ankle positions (flat, heading ``yaw``), upper body kept."""
+        """A keyframe with both feet at given ankle positions (flat, heading ``yaw``), upper body kept.
+
+        ``tolerance`` is the largest (position m, rotation rad) miss of a foot; a larger one raises
+        `PlanningError`.
+        """
         quat = quat_multiply(yaw_quaternion(yaw), pitch_only(guess.pelvis_quaternion))
         pelvis = np.array([*pelvis_xy, guess.pelvis_position[2]])
         R = yaw_rotation(yaw)
         q = guess.joint_positions.copy()
         for side, target in (("left", left_foot), ("right", right_foot)):
             sol = solve_leg(side, pelvis, quat, target, R, q)
-            if sol.position_error_m > 0.005 or sol.rotation_error_rad > 0.02:
+            if sol.position_error_m > tolerance[0] or sol.rotation_error_rad > tolerance[1]:
                 raise PlanningError(
                     f"{skill}: phase {phase}: the {side} foot misses its target by {sol.position_error_m * 100:.1f} cm"
                 )
@@ -348,6 +376,7 @@ def pitch_only(q: FloatArray) -> FloatArray:
 
 __all__: Sequence[str] = (
     "NOMINAL_HEIGHT",
+    "STAND_LEG_TOLERANCE",
     "PELVIS_BACK",
     "RELEASE_FALLBACKS",
     "STAND_TOLERANCE",

@@ -1,15 +1,19 @@
-"""Keyframe IK restarts: the start whose palms lie nearest the targets is tried first."""
+"""Keyframes: the IK restart whose palms lie nearest the targets goes first; standing up by the leg IK."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 
 from oc_drake.models import g1
+from oc_drake.planning import keyframes
 from oc_drake.planning.anchors import HandAnchor
 from oc_drake.planning.goals import CfGenConfig
 from oc_drake.planning.ik import HandTarget, KeyframeTargets
 from oc_drake.planning.keyframes import NOMINAL_HEIGHT, KeyframeBuilder, nearest_first
+from oc_drake.planning.legs import LEG_JOINTS, solve_leg
 from oc_drake.reference import Keyframe
 from oc_drake.spatial import yaw_quaternion, yaw_rotation
 
@@ -83,3 +87,55 @@ def test_a_two_handed_keyframe_starts_from_the_nearest_candidate(builder, monkey
     anchor = builder.anchor_at_palms(crouch, 0.0)
     builder.hands_keyframe(_standing(), 0.0, anchor, skill="test", phase="grasp", object_pose=np.zeros(7), alternatives=[crouch])
     assert np.array_equal(tried[0], crouch.joint_positions)
+
+
+def _crouched(builder: KeyframeBuilder) -> Keyframe:
+    anchor = HandAnchor(
+        np.array([1.0, 0.0]), np.zeros(2), np.array([0.38, 0.17, 0.35]), np.array([0.38, -0.17, 0.35]),
+        np.array([0.0, -1.0, 0.0]), np.array([0.0, 1.0, 0.0]), 1,
+    )  # fmt: skip
+    start = Keyframe(np.array([0.0, 0.0, NOMINAL_HEIGHT]), yaw_quaternion(0.0), Q0.copy(), np.zeros((1, 7)))
+    return builder.hands_keyframe(start, 0.0, anchor, skill="test", phase="crouch", object_pose=np.zeros(7), balanced=True)
+
+
+def _posture_cost(builder: KeyframeBuilder, kf: Keyframe) -> float:
+    d = kf.joint_positions - builder.ik.nominal_joints
+    return float(d @ d)
+
+
+def test_standing_up_from_a_crouch_needs_no_snopt_and_matches_the_drake_ik(builder):
+    crouch = _crouched(builder)
+    feet = np.array(builder.feet(crouch))
+    solves = builder.ik.stats.solves
+    stand = builder.stand_keyframe(crouch, skill="test", phase="stand")
+    assert builder.ik.stats.solves == solves  # the leg IK alone
+    assert np.abs(np.array(builder.feet(stand)) - feet).max() < 5e-4
+    assert stand.pelvis_position[2] == pytest.approx(NOMINAL_HEIGHT)
+    assert np.allclose(stand.pelvis_quaternion, [1.0, 0.0, 0.0, 0.0])
+    legs = [g1.JOINT_INDEX[f"{s}_{n}_joint"] for s in ("left", "right") for n in LEG_JOINTS]
+    upper = np.setdiff1d(np.arange(g1.NUM_JOINTS), legs)
+    assert np.array_equal(stand.joint_positions[upper], Q0[upper])
+    # The Drake IK of the same targets (the pelvis free to sink 2 cm and pitch): about the same posture.
+    mid = (feet[0, :2] + feet[1, :2]) / 2
+    targets = KeyframeTargets(
+        stance_xy=mid, yaw=0.0, left_foot=feet[0], right_foot=feet[1], foot_yaw=np.zeros(2),
+        pelvis_height=(NOMINAL_HEIGHT - 0.02, NOMINAL_HEIGHT + 0.005), pelvis_pitch=(-0.05, 0.05),
+    )  # fmt: skip
+    drake = builder.ik.solve(targets, stand, skill="test", phase="stand")
+    assert np.abs(stand.joint_positions - drake.joint_positions).max() < 0.05
+    assert abs(_posture_cost(builder, stand) - _posture_cost(builder, drake)) < 1e-3
+
+
+def test_standing_falls_back_to_the_drake_ik_when_a_leg_misses(builder, monkeypatch):
+    crouch = _crouched(builder)
+    feet = np.array(builder.feet(crouch))
+
+    def missing(*args, **kwargs):
+        sol = solve_leg(*args, **kwargs)
+        return dataclasses.replace(sol, position_error_m=0.01)
+
+    monkeypatch.setattr(keyframes, "solve_leg", missing)
+    solves = builder.ik.stats.solves
+    stand = builder.stand_keyframe(crouch, skill="test", phase="stand")
+    assert builder.ik.stats.solves == solves + 1
+    assert np.abs(np.array(builder.feet(stand)) - feet).max() < 3e-3
