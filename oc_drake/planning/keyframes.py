@@ -35,6 +35,8 @@ STAND_TOLERANCE = 0.12
 """Largest joint deviation from the nominal pose (rad) that still counts as standing."""
 STAND_LEG_TOLERANCE = (0.0005, 0.005)
 """Largest (position m, rotation rad) foot miss of a standing keyframe's leg IK before the Drake IK solves it (its own feet box is 0.5 mm, its sole tilt 0.01 rad)."""
+PALMS_CACHE_SIZE = 32
+"""How many postures' palms (in their heading frame) a builder remembers for ordering the IK restarts."""
 RELEASE_FALLBACKS: tuple[tuple[float, bool], ...] = (
     (PRE_GRASP_CLEARANCE, True),
     (PRE_GRASP_CLEARANCE / 2, True),
@@ -61,6 +63,7 @@ class KeyframeBuilder:
         self.ik = KeyframeSolver()
         self.hands_fk = ForwardKinematics((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))
         self._crouch_cache: list[Keyframe] | None = None
+        self._palms_cache: dict[tuple[float, bytes, bytes], FloatArray] = {}
         if warm:
             self.crouch_guesses(Keyframe(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(g1.NUM_JOINTS), np.zeros((1, 7))))
 
@@ -202,12 +205,20 @@ class KeyframeBuilder:
         wanted = _in_heading_frame(
             np.array([h.palm_position for h in targets.hands]), np.asarray(targets.stance_xy, dtype=float), targets.yaw
         )
-        misses = []
-        for kf in candidates:
-            palms = np.array(self.palms(kf))
-            have = _in_heading_frame(palms, kf.pelvis_position[:2], float(yaw_of_quat(kf.pelvis_quaternion)))
-            misses.append(float(np.linalg.norm(have - wanted, axis=1).max()))
-        return np.array(misses)
+        return np.array([float(np.linalg.norm(self._heading_palms(kf) - wanted, axis=1).max()) for kf in candidates])
+
+    def _heading_palms(self, kf: Keyframe) -> FloatArray:
+        """(2, 3) palms of ``kf`` in its heading frame at the pelvis, m (remembered: the crouch restarts recur)."""
+        tilt = pitch_only(kf.pelvis_quaternion)
+        z = float(kf.pelvis_position[2])
+        key = (z, tilt.tobytes(), np.ascontiguousarray(kf.joint_positions, dtype=np.float64).tobytes())
+        palms = self._palms_cache.get(key)
+        if palms is None:
+            palms = np.array(self.palms(Keyframe(np.array([0.0, 0.0, z]), tilt, kf.joint_positions)))
+            if len(self._palms_cache) >= PALMS_CACHE_SIZE:
+                self._palms_cache.pop(next(iter(self._palms_cache)))
+            self._palms_cache[key] = palms
+        return palms
 
     @staticmethod
     def nominal_at(kf: Keyframe) -> Keyframe:

@@ -139,3 +139,13 @@ def test_standing_falls_back_to_the_drake_ik_when_a_leg_misses(builder, monkeypa
     stand = builder.stand_keyframe(crouch, skill="test", phase="stand")
     assert builder.ik.stats.solves == solves + 1
     assert np.abs(np.array(builder.feet(stand)) - feet).max() < 3e-3
+
+
+def test_palm_misses_follow_a_posture_changed_in_place(builder):
+    # The remembered palms are keyed by the posture's values: a joint array written in place is a new posture.
+    kf = _standing()
+    targets = _targets(builder.palms(kf), np.zeros(2), 0.0)
+    assert builder.palm_misses([kf], targets)[0] < 1e-12
+    kf.joint_positions[g1.JOINT_INDEX["right_elbow_joint"]] += 0.5
+    moved = np.array(builder.palms(_standing(q=kf.joint_positions)))[1] - np.array(targets.hands[1].palm_position)
+    assert builder.palm_misses([kf], targets)[0] == pytest.approx(np.linalg.norm(moved), abs=1e-12)
