@@ -120,39 +120,41 @@ class PhaseTiming:
     alpha: FloatArray
 
 
-def _alpha_limits(start: Keyframe, end: Keyframe, limits: MotionLimits) -> tuple[float, float, float]:
-    """The tightest bounds on alpha', alpha'', alpha''' over every moving DoF."""
-    dist = [np.abs(end.pelvis_position - start.pelvis_position), np.abs(end.joint_positions - start.joint_positions)]
-    v = [np.full(3, limits.pelvis_velocity), limits.joint_velocity]
-    a = [np.full(3, limits.pelvis_acceleration), limits.joint_acceleration]
-    j = [np.full(3, limits.pelvis_jerk), limits.joint_jerk]
-    angle = float(rotation_angle(start.pelvis_quaternion, end.pelvis_quaternion))
-    dist.append(np.array([angle]))
-    v.append(np.array([limits.pelvis_angular_velocity]))
-    a.append(np.array([limits.pelvis_angular_acceleration]))
-    j.append(np.array([limits.pelvis_angular_jerk]))
+def _limit_table(limits: MotionLimits, objects: int) -> FloatArray:
+    """(3, 33 + 4 M) velocity, acceleration and jerk limits of every DoF `_alpha_limits` looks at, in its order.
+
+    The pelvis position (3), the joints (29), the pelvis rotation angle, then the objects' positions (3 each)
+    and their rotation angles.
+    """
+    rows = []
+    for linear, joint, angular, carried in (
+        (limits.pelvis_velocity, limits.joint_velocity, limits.pelvis_angular_velocity, limits.object_velocity),
+        (limits.pelvis_acceleration, limits.joint_acceleration, limits.pelvis_angular_acceleration, limits.pelvis_acceleration),
+        (limits.pelvis_jerk, limits.joint_jerk, limits.pelvis_angular_jerk, limits.pelvis_jerk),
+    ):
+        rows.append(
+            np.concatenate([np.full(3, linear), joint, [angular], np.full(3 * objects, carried), np.full(objects, angular)])
+        )
+    return np.array(rows, dtype=np.float64)
+
+
+def _alpha_limits(start: Keyframe, end: Keyframe, table: FloatArray) -> tuple[float, float, float]:
+    """The tightest bounds on alpha', alpha'', alpha''' over every moving DoF (``table`` from `_limit_table`)."""
+    dist = [
+        np.abs(end.pelvis_position - start.pelvis_position),
+        np.abs(end.joint_positions - start.joint_positions),
+        rotation_angle(start.pelvis_quaternion, end.pelvis_quaternion).reshape(1),
+    ]
     if len(start.object_poses):
-        d_obj = np.abs(end.object_poses[:, :3] - start.object_poses[:, :3]).ravel()
-        dist.append(d_obj)
-        v.append(np.full(d_obj.shape, limits.object_velocity))
-        a.append(np.full(d_obj.shape, limits.pelvis_acceleration))
-        j.append(np.full(d_obj.shape, limits.pelvis_jerk))
+        dist.append(np.abs(end.object_poses[:, :3] - start.object_poses[:, :3]).ravel())
         # Object rotations count like the pelvis rotation (a phase that only turns an object is timed too).
-        turn = rotation_angle(start.object_poses[:, 3:], end.object_poses[:, 3:])
-        dist.append(turn)
-        v.append(np.full(turn.shape, limits.pelvis_angular_velocity))
-        a.append(np.full(turn.shape, limits.pelvis_angular_acceleration))
-        j.append(np.full(turn.shape, limits.pelvis_angular_jerk))
+        dist.append(rotation_angle(start.object_poses[:, 3:], end.object_poses[:, 3:]))
     d = np.concatenate(dist)
     moving = d > 1e-12
     if not moving.any():
         return math.inf, math.inf, math.inf
-    dm = d[moving]
-    return (
-        float(np.min(np.concatenate(v)[moving] / dm)),
-        float(np.min(np.concatenate(a)[moving] / dm)),
-        float(np.min(np.concatenate(j)[moving] / dm)),
-    )
+    V, A, J = np.min(table[:, moving] / d[moving], axis=1).tolist()
+    return V, A, J
 
 
 _OTG = Ruckig(1)
@@ -201,7 +203,14 @@ def time_phase(
     Returns the duration rounded up to whole ticks (at least one) and ``alpha`` at ticks
     1..N (the start frame, tick 0, belongs to the previous phase); ``alpha[-1] == 1``.
     """
-    V, A, J = _alpha_limits(start, end, limits)
+    return _time_phase(start, end, _limit_table(limits, len(start.object_poses)), min_duration_s, scaling, dt)
+
+
+def _time_phase(
+    start: Keyframe, end: Keyframe, table: FloatArray, min_duration_s: float | None, scaling: TimeScaling, dt: float
+) -> PhaseTiming:
+    """`time_phase` with the limits as a `_limit_table`."""
+    V, A, J = _alpha_limits(start, end, table)
     if math.isinf(V):
         duration, trajectory = 0.0, None
     else:
@@ -439,8 +448,9 @@ def build_reference(
     op.append(start.object_poses[None])
     ph_idx.append(np.array([_index(names, phases[0].name)]))
     current = start
+    table = _limit_table(limits, m)
     for ph in phases:
-        timing = time_phase(current, ph.end, limits, min_duration_s=ph.duration_s, scaling=scaling)
+        timing = _time_phase(current, ph.end, table, ph.duration_s, scaling, CONTROL_PERIOD_S)
         a = timing.alpha
         pp.append(current.pelvis_position + a[:, None] * (ph.end.pelvis_position - current.pelvis_position))
         pq.append(slerp(current.pelvis_quaternion, ph.end.pelvis_quaternion, a))
