@@ -126,8 +126,10 @@ class KeyframeBuilder:
     ) -> Keyframe:
         """A two-handed keyframe; feet stay where they are in ``feet`` (default ``guess``).
 
-        ``alternatives`` are further initial guesses tried when SNOPT does not converge from
-        ``guess`` in its 20 iterations; ``upright`` holds the pelvis near standing (a carry posture).
+        ``alternatives`` are further initial guesses, tried with the canned crouches when SNOPT does
+        not converge from the first in its 20 iterations (the one whose palms lie nearest the targets
+        goes first, `palm_misses`; the nominal posture last); ``upright`` holds the pelvis near
+        standing (a carry posture: no crouch restarts unless alternatives are given).
         With ``roll_optional``, a keyframe whose hands cannot keep the anchor's roll (its
         ``tangents``) is solved without it rather than refused (used for putting an object down).
         ``balanced`` keeps the centre of mass over the feet, letting the pelvis sit up to
@@ -168,12 +170,9 @@ class KeyframeBuilder:
             pelvis_back=PELVIS_BACK if balanced else 0.0,
         )
         error: PlanningError | None = None
-        fallbacks = (
-            [*alternatives, *self.crouch_guesses(guess), self.nominal_at(guess)]
-            if not upright or alternatives
-            else [self.nominal_at(guess)]
-        )
-        for candidate in nearest_first([guess, *fallbacks], self.palm_misses([guess, *fallbacks], targets)):
+        # The start nearest the targets first; the nominal posture (no hold, no crouch) stays the last resort.
+        starts = [guess, *alternatives, *self.crouch_guesses(guess)] if not upright or alternatives else [guess]
+        for candidate in (*nearest_first(starts, self.palm_misses(starts, targets)), self.nominal_at(guess)):
             start = Keyframe(
                 np.array([*stance_xy, candidate.pelvis_position[2]]),
                 candidate.pelvis_quaternion,

@@ -149,3 +149,20 @@ def test_palm_misses_follow_a_posture_changed_in_place(builder):
     kf.joint_positions[g1.JOINT_INDEX["right_elbow_joint"]] += 0.5
     moved = np.array(builder.palms(_standing(q=kf.joint_positions)))[1] - np.array(targets.hands[1].palm_position)
     assert builder.palm_misses([kf], targets)[0] == pytest.approx(np.linalg.norm(moved), abs=1e-12)
+
+
+def test_the_nominal_posture_is_the_last_resort_even_when_its_palms_are_nearest(builder, monkeypatch):
+    # Targets at the standing posture's own palms, started from a crouch with no restarts (upright):
+    # the crouch is tried first; the nominal posture (no hold) only after it fails.
+    crouch = _crouched(builder)
+    tried = []
+    solve = builder.ik.solve
+
+    def recording(targets, guess, **kw):
+        tried.append(guess.joint_positions.copy())
+        return solve(targets, guess, **kw)
+
+    monkeypatch.setattr(builder.ik, "solve", recording)
+    anchor = builder.anchor_at_palms(_standing(), 0.0)
+    builder.hands_keyframe(crouch, 0.0, anchor, skill="test", phase="lift", object_pose=np.zeros(7), upright=True)
+    assert np.array_equal(tried[0], crouch.joint_positions)
