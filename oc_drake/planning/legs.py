@@ -289,22 +289,23 @@ def _feet_fk() -> ForwardKinematics:
 
 FEET_CACHE_SIZE = 8
 """How many configurations `foot_pose` remembers the feet of (the planner asks for the left then the right foot of one keyframe, often several times)."""
-_feet_cache: dict[bytes, tuple[FloatArray, FloatArray]] = {}
+
+
+@functools.lru_cache(maxsize=FEET_CACHE_SIZE)
+def _feet_of(config: bytes) -> tuple[FloatArray, FloatArray]:
+    """Both feet's (2, 3) positions and (2, 3, 3) rotations (read-only) for one configuration's 36 floats as bytes."""
+    x = np.frombuffer(config, dtype=np.float64)
+    p, R = _feet_fk()(x[:3], x[3:7], x[7:])
+    p.flags.writeable = R.flags.writeable = False
+    return p, R
 
 
 def _feet_poses(pelvis_position: ArrayLike, pelvis_quaternion: ArrayLike, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """Both feet's (2, 3) positions and (2, 3, 3) rotations (read-only), remembered by the exact bits of the inputs."""
-    parts = [np.ascontiguousarray(x, dtype=np.float64) for x in (pelvis_position, pelvis_quaternion, q)]
-    key = b"|".join([repr(x.shape).encode() + x.tobytes() for x in parts])
-    hit = _feet_cache.get(key)
-    if hit is not None:
-        return hit
-    p, R = _feet_fk()(*parts)
-    p.flags.writeable = R.flags.writeable = False
-    if len(_feet_cache) >= FEET_CACHE_SIZE:
-        _feet_cache.pop(next(iter(_feet_cache)))
-    _feet_cache[key] = (p, R)
-    return p, R
+    """Both feet's poses; one configuration is remembered by the exact bits of its inputs, a batch is computed."""
+    parts = [np.asarray(x, dtype=np.float64) for x in (pelvis_position, pelvis_quaternion, q)]
+    if [x.shape for x in parts] != [(3,), (4,), (g1.NUM_JOINTS,)]:
+        return _feet_fk()(*parts)
+    return _feet_of(np.concatenate(parts).tobytes())
 
 
 def foot_pose(side: str, pelvis_position: ArrayLike, pelvis_quaternion: ArrayLike, q: ArrayLike) -> tuple[FloatArray, FloatArray]:

@@ -149,4 +149,4 @@ def test_foot_pose_cache_stays_bounded():
     pelvis_p, pelvis_q = _random_pelvis(np.random.default_rng(8))
     for k in range(3 * legs.FEET_CACHE_SIZE):
         foot_pose("right", pelvis_p, pelvis_q, Q0 + 1e-3 * k)
-    assert len(legs._feet_cache) <= legs.FEET_CACHE_SIZE
+    assert legs._feet_of.cache_info().currsize <= legs.FEET_CACHE_SIZE
