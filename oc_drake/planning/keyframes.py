@@ -33,6 +33,10 @@ NOMINAL_HEIGHT = standing_base_height(g1.NOMINAL_POSES[g1.DEFAULT_POSE])
 """Pelvis height of the nominal standing pose with the soles on the floor, m."""
 STAND_TOLERANCE = 0.12
 """Largest joint deviation from the nominal pose (rad) that still counts as standing."""
+STAND_LEG_TOLERANCE = (0.0005, 0.005)
+"""Largest (position m, rotation rad) foot miss of a standing keyframe's leg IK before the Drake IK solves it (its own feet box is 0.5 mm, its sole tilt 0.01 rad)."""
+PALMS_CACHE_SIZE = 32
+"""How many postures' palms (in their heading frame) a builder remembers for ordering the IK restarts."""
 RELEASE_FALLBACKS: tuple[tuple[float, bool], ...] = (
     (PRE_GRASP_CLEARANCE, True),
     (PRE_GRASP_CLEARANCE / 2, True),
@@ -59,6 +63,7 @@ class KeyframeBuilder:
         self.ik = KeyframeSolver()
         self.hands_fk = ForwardKinematics((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))
         self._crouch_cache: list[Keyframe] | None = None
+        self._palms_cache: dict[tuple[float, bytes, bytes], FloatArray] = {}
         if warm:
             self.crouch_guesses(Keyframe(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(g1.NUM_JOINTS), np.zeros((1, 7))))
 
@@ -121,8 +126,10 @@ class KeyframeBuilder:
     ) -> Keyframe:
         """A two-handed keyframe; feet stay where they are in ``feet`` (default ``guess``).
 
-        ``alternatives`` are further initial guesses tried when SNOPT does not converge from
-        ``guess`` in its 20 iterations; ``upright`` holds the pelvis near standing (a carry posture).
+        ``alternatives`` are further initial guesses, tried with the canned crouches when SNOPT does
+        not converge from the first in its 20 iterations (the one whose palms lie nearest the targets
+        goes first, `palm_misses`; the nominal posture last); ``upright`` holds the pelvis near
+        standing (a carry posture: no crouch restarts unless alternatives are given).
         With ``roll_optional``, a keyframe whose hands cannot keep the anchor's roll (its
         ``tangents``) is solved without it rather than refused (used for putting an object down).
         ``balanced`` keeps the centre of mass over the feet, letting the pelvis sit up to
@@ -163,12 +170,9 @@ class KeyframeBuilder:
             pelvis_back=PELVIS_BACK if balanced else 0.0,
         )
         error: PlanningError | None = None
-        fallbacks = (
-            [*alternatives, *self.crouch_guesses(guess), self.nominal_at(guess)]
-            if not upright or alternatives
-            else [self.nominal_at(guess)]
-        )
-        for candidate in (guess, *fallbacks):
+        # The start nearest the targets first; the nominal posture (no hold, no crouch) stays the last resort.
+        starts = [guess, *alternatives, *self.crouch_guesses(guess)] if not upright or alternatives else [guess]
+        for candidate in (*nearest_first(starts, self.palm_misses(starts, targets)), self.nominal_at(guess)):
             start = Keyframe(
                 np.array([*stance_xy, candidate.pelvis_position[2]]),
                 candidate.pelvis_quaternion,
@@ -187,6 +191,33 @@ class KeyframeBuilder:
             )  # fmt: skip
         assert error is not None
         raise error
+
+    def palm_misses(self, candidates: Sequence[Keyframe], targets: KeyframeTargets) -> FloatArray:
+        """(N,) how far each candidate posture's palms are from ``targets``' palms, m (the farther palm).
+
+        Both are taken in the heading frame at the pelvis (a candidate at its own pelvis x, y and
+        yaw, the targets at the stance and the keyframe's yaw): the IK starts a candidate from
+        its joints and height at the stance, turned to the keyframe's heading.
+        """
+        if targets.hands is None:
+            return np.zeros(len(candidates))
+        wanted = _in_heading_frame(
+            np.array([h.palm_position for h in targets.hands]), np.asarray(targets.stance_xy, dtype=float), targets.yaw
+        )
+        return np.array([float(np.linalg.norm(self._heading_palms(kf) - wanted, axis=1).max()) for kf in candidates])
+
+    def _heading_palms(self, kf: Keyframe) -> FloatArray:
+        """(2, 3) palms of ``kf`` in its heading frame at the pelvis, m (remembered: the crouch restarts recur)."""
+        tilt = pitch_only(kf.pelvis_quaternion)
+        z = float(kf.pelvis_position[2])
+        key = (z, tilt.tobytes(), np.ascontiguousarray(kf.joint_positions, dtype=np.float64).tobytes())
+        palms = self._palms_cache.get(key)
+        if palms is None:
+            palms = np.array(self.palms(Keyframe(np.array([0.0, 0.0, z]), tilt, kf.joint_positions)))
+            if len(self._palms_cache) >= PALMS_CACHE_SIZE:
+                self._palms_cache.pop(next(iter(self._palms_cache)))
+            self._palms_cache[key] = palms
+        return palms
 
     @staticmethod
     def nominal_at(kf: Keyframe) -> Keyframe:
@@ -253,18 +284,39 @@ class KeyframeBuilder:
     # Standing (Drake IK, feet only)
 
     def stand_keyframe(self, guess: Keyframe, *, skill: str, phase: str, object_pose: FloatArray | None = None) -> Keyframe:
-        """Standing in the nominal posture with the feet where they are (feet-only IK)."""
+        """Standing in the nominal posture with the feet where they are.
+
+        The pelvis stands level at the nominal height over the feet's midpoint, facing the
+        pelvis heading of ``guess``, the upper body nominal, and the legs come from the numpy leg
+        IK (the feet flat at that heading, as the Drake IK would ask). Only when a leg cannot reach
+        its foot from there (feet far apart or out of line) does the Drake feet-only IK solve it,
+        with the pelvis free to sink 2 cm and pitch 0.05 rad.
+        """
         left_foot, right_foot = self.feet(guess)
         yaw = float(yaw_of_quat(guess.pelvis_quaternion))
         mid = (left_foot[:2] + right_foot[:2]) / 2
         h = float(NOMINAL_HEIGHT)
+        poses = guess.object_poses if object_pose is None else object_pose[None]
+        level = Keyframe(np.array([*mid, h]), yaw_quaternion(yaw), g1.NOMINAL_POSES[g1.DEFAULT_POSE].copy(), poses)
+        try:
+            return self.foot_keyframe(
+                level,
+                mid,
+                yaw,
+                right_foot,
+                left_foot,
+                skill=skill,
+                phase=phase,
+                object_pose=poses[0],
+                tolerance=STAND_LEG_TOLERANCE,
+            )
+        except PlanningError:
+            pass
         targets = KeyframeTargets(
             stance_xy=mid, yaw=yaw, left_foot=left_foot, right_foot=right_foot, foot_yaw=np.array([yaw, yaw]),
             pelvis_height=(h - 0.02, h + 0.005), pelvis_pitch=(-0.05, 0.05),
         )  # fmt: skip
-        nominal = Keyframe(np.array([*mid, h]), yaw_quaternion(yaw), g1.NOMINAL_POSES[g1.DEFAULT_POSE].copy(), guess.object_poses)
-        poses = guess.object_poses if object_pose is None else object_pose[None]
-        return self.ik.solve(targets, nominal, skill=skill, phase=phase, object_poses=poses)
+        return self.ik.solve(targets, level, skill=skill, phase=phase, object_poses=poses)
 
     def standing_phases(self, start: Keyframe) -> list[Phase]:
         """A ``stand`` phase when the robot is not in its nominal standing posture."""
@@ -287,20 +339,43 @@ class KeyframeBuilder:
         skill: str,
         phase: str,
         object_pose: FloatArray,
+        tolerance: tuple[float, float] = (0.005, 0.02),
     ) -> Keyframe:
-        """A keyframe with both feet at given ankle positions (flat, heading ``yaw``), upper body kept."""
+        """A keyframe with both feet at given ankle positions (flat, heading ``yaw``), upper body kept.
+
+        ``tolerance`` is the largest (position m, rotation rad) miss of a foot; a larger one raises
+        `PlanningError`.
+        """
         quat = quat_multiply(yaw_quaternion(yaw), pitch_only(guess.pelvis_quaternion))
         pelvis = np.array([*pelvis_xy, guess.pelvis_position[2]])
         R = yaw_rotation(yaw)
         q = guess.joint_positions.copy()
         for side, target in (("left", left_foot), ("right", right_foot)):
             sol = solve_leg(side, pelvis, quat, target, R, q)
-            if sol.position_error_m > 0.005 or sol.rotation_error_rad > 0.02:
+            if sol.position_error_m > tolerance[0] or sol.rotation_error_rad > tolerance[1]:
                 raise PlanningError(
                     f"{skill}: phase {phase}: the {side} foot misses its target by {sol.position_error_m * 100:.1f} cm"
                 )
             q = sol.q
         return Keyframe(pelvis, quat, q, object_pose[None])
+
+
+def _in_heading_frame(points: FloatArray, xy: FloatArray, yaw: float) -> FloatArray:
+    """(N, 3) world points relative to (x, y, 0) in the frame turned by ``yaw`` about z."""
+    return (points - np.array([xy[0], xy[1], 0.0])) @ yaw_rotation(yaw)
+
+
+def nearest_first(candidates: Sequence[Keyframe], misses: FloatArray) -> list[Keyframe]:
+    """``candidates`` with the one of smallest ``misses`` moved to the front (the first on ties), the others in order.
+
+    A keyframe IK that starts from a posture whose palms are already near their targets
+    converges in fewer of its 20 iterations (a crouch a third to a half of the time of the standing
+    posture the walk ends in, measured on carry-box plans), and often at a lower cost.
+    """
+    if not len(candidates):
+        return []
+    best = int(np.argmin(misses))
+    return [candidates[best], *candidates[:best], *candidates[best + 1 :]]
 
 
 def pitch_only(q: FloatArray) -> FloatArray:
@@ -311,6 +386,7 @@ def pitch_only(q: FloatArray) -> FloatArray:
 
 __all__: Sequence[str] = (
     "NOMINAL_HEIGHT",
+    "STAND_LEG_TOLERANCE",
     "PELVIS_BACK",
     "RELEASE_FALLBACKS",
     "STAND_TOLERANCE",

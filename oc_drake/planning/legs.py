@@ -287,6 +287,27 @@ def _feet_fk() -> ForwardKinematics:
     return ForwardKinematics((g1.LEFT_FOOT_BODY, g1.RIGHT_FOOT_BODY))
 
 
+FEET_CACHE_SIZE = 8
+"""How many configurations `foot_pose` remembers the feet of (the planner asks for the left then the right foot of one keyframe, often several times)."""
+
+
+@functools.lru_cache(maxsize=FEET_CACHE_SIZE)
+def _feet_of(config: bytes) -> tuple[FloatArray, FloatArray]:
+    """Both feet's (2, 3) positions and (2, 3, 3) rotations (read-only) for one configuration's 36 floats as bytes."""
+    x = np.frombuffer(config, dtype=np.float64)
+    p, R = _feet_fk()(x[:3], x[3:7], x[7:])
+    p.flags.writeable = R.flags.writeable = False
+    return p, R
+
+
+def _feet_poses(pelvis_position: ArrayLike, pelvis_quaternion: ArrayLike, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Both feet's poses; one configuration is remembered by the exact bits of its inputs, a batch is computed."""
+    parts = [np.asarray(x, dtype=np.float64) for x in (pelvis_position, pelvis_quaternion, q)]
+    if [x.shape for x in parts] != [(3,), (4,), (g1.NUM_JOINTS,)]:
+        return _feet_fk()(*parts)
+    return _feet_of(np.concatenate(parts).tobytes())
+
+
 def foot_pose(side: str, pelvis_position: ArrayLike, pelvis_quaternion: ArrayLike, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """World pose of ``<side>_ankle_roll_link`` by `ForwardKinematics`.
 
@@ -300,6 +321,6 @@ def foot_pose(side: str, pelvis_position: ArrayLike, pelvis_quaternion: ArrayLik
         ``p`` (3,) in m and ``R`` (3, 3), world frame.
     """
     _check_side(side)
-    p, R = _feet_fk()(pelvis_position, pelvis_quaternion, q)
+    p, R = _feet_poses(pelvis_position, pelvis_quaternion, q)
     k = SIDES.index(side)
-    return p[k], R[k]
+    return p[k].copy(), R[k].copy()
