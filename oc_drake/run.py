@@ -49,7 +49,7 @@ from oc_drake.systems.closed_loop import AnyTask, ClosedLoop, build_assisted_loo
 from oc_drake.systems.contact_flow_sampler import control_tick
 from oc_drake.systems.profiling import timing
 from oc_drake.tasks.locomotion import LocomotionTask, push_schedule, stand_success, upright_throughout
-from oc_drake.tasks.stages import REST_WINDOW_S, objects_at_rest, robot_upright
+from oc_drake.tasks.stages import REST_WINDOW_S, objects_at_rest, robot_fallen, robot_upright
 from oc_drake.tasks.task import Task
 from oc_drake.timing import CONTROL_PERIOD_S
 
@@ -63,7 +63,7 @@ RUN_DISTURBANCES = (*DISTURBANCES, "push")
 SETTLE_S = 0.5
 """Simulated time after the task completes and the robot has stood up, s."""
 GIVE_UP_FALLEN_S = 3.0
-"""A physics run ends, failed, once the robot has not been upright (`robot_upright`) for this long: it cannot progress
+"""A physics run ends, failed, once the robot has lain fallen (`robot_fallen`) for this long: it cannot progress
 (nothing stands it up again), and the summary's ``gave_up`` says so instead of the run going on to its time limit."""
 CHUNK_S = 0.1
 """Simulated time per `Simulator.AdvanceTo` call of the run loop (progress bar, disturbances, the end check), s."""
@@ -219,12 +219,12 @@ def run_task(
                 if due_push:
                     pushes.append(_push(loop, context, t, push_velocities[len(pushes)]))
                 if executor != "kinematic":
-                    if robot_upright(loop.cf_gen.robot_input.Eval(cf_context).state):
+                    if not robot_fallen(loop.cf_gen.robot_input.Eval(cf_context).state):
                         fallen_since = None
                     else:
                         fallen_since = t if fallen_since is None else fallen_since
                         if t - fallen_since >= GIVE_UP_FALLEN_S - 1e-9:
-                            gave_up = f"the robot fell: not upright from {fallen_since:.1f} s on"
+                            gave_up = f"the robot fell: on the floor from {fallen_since:.1f} s on"
                             break
                 if isinstance(task, LocomotionTask):
                     # A stand lasts the run; a walk ends SETTLE_S into the hold that follows it.

@@ -170,7 +170,7 @@ def test_a_physics_run_whose_robot_fell_gives_up_instead_of_running_to_its_limit
     summary = run_task(
         scene, task, executor="policy", checkpoint=policy, out_dir=tmp_path / "run", seed=2000, max_time_s=60.0, progress=False
     )
-    assert summary["gave_up"] is not None and summary["gave_up"].startswith("the robot fell: not upright from ")
+    assert summary["gave_up"] is not None and summary["gave_up"].startswith("the robot fell: on the floor from ")
     fell_at = float(summary["gave_up"].split("from ")[1].split(" s")[0])
     assert 0.0 < fell_at < 5.0
     assert summary["sim_time_s"] == pytest.approx(fell_at + GIVE_UP_FALLEN_S, abs=0.11)
@@ -182,3 +182,17 @@ def test_a_physics_run_whose_robot_fell_gives_up_instead_of_running_to_its_limit
         scene, task, executor="policy", checkpoint=balanced, out_dir=tmp_path / "b", seed=2000, max_time_s=6.0, progress=False
     )
     assert summary["gave_up"] is None and summary["sim_time_s"] == pytest.approx(6.0)
+
+
+def test_fallen_is_stricter_than_not_upright():
+    from oc_drake.state import RobotState
+    from oc_drake.tasks.stages import robot_fallen, robot_upright
+
+    def robot(height: float, tilt_deg: float) -> RobotState:
+        t = np.radians(tilt_deg)
+        return RobotState.standing(None, np.array([0.0, 0.0, height]), np.array([np.cos(t / 2), 0.0, np.sin(t / 2), 0.0]))
+
+    assert not robot_fallen(robot(0.75, 0.0)) and robot_upright(robot(0.75, 0.0))
+    crouch = robot(0.42, 35.0)  # lower and more pitched than upright allows: not upright, not fallen
+    assert not robot_upright(crouch) and not robot_fallen(crouch)
+    assert robot_fallen(robot(0.25, 0.0)) and robot_fallen(robot(0.7, 70.0))

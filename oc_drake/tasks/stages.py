@@ -70,6 +70,21 @@ def single_skill_task(goal: Goal) -> Task:
     return Task(goal.skill, "object_transfer", (Stage(goal.object, goal.skill, target, goal.support),))
 
 
+FALLEN_MAX_PELVIS_HEIGHT_M = 0.3
+"""The robot lies on the floor with its pelvis below this height (a deep crouch is 0.5 m), m ..."""
+FALLEN_MIN_TILT_RAD = math.radians(60)
+"""... or with its pelvis tilted more than this from vertical, rad (a crouch pitches the pelvis up to about 30 degrees)."""
+
+
+def robot_fallen(robot: RobotState) -> bool:
+    """Whether the robot lies fallen: pelvis below `FALLEN_MAX_PELVIS_HEIGHT_M` or tilted beyond `FALLEN_MIN_TILT_RAD`.
+
+    Stricter than not `robot_upright`: a crouch may leave upright for a moment, never fallen.
+    """
+    tilt = math.acos(float(np.clip(quat_to_rotation(robot.base_quaternion)[2, 2], -1.0, 1.0)))
+    return float(robot.base_position[2]) < FALLEN_MAX_PELVIS_HEIGHT_M or tilt > FALLEN_MIN_TILT_RAD
+
+
 def robot_upright(robot: RobotState) -> bool:
     """Whether the robot stands: pelvis above `UPRIGHT_MIN_PELVIS_HEIGHT_M`, tilt below `UPRIGHT_MAX_TILT_RAD`."""
     tilt = math.acos(float(np.clip(quat_to_rotation(robot.base_quaternion)[2, 2], -1.0, 1.0)))
