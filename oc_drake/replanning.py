@@ -47,6 +47,8 @@ PHASE_CHECK_YAW_WEIGHT = 0.25
 """The phase-boundary check's yaw weight (m per rad of yaw error, `oc_drake.monitor.object_deviation`)."""
 REPLAN_RETRY_TICKS = 25
 """Ticks (0.5 s) to wait after a replan fails before trying again (a CF-Gen plan costs about 0.2 s of wall time)."""
+FAILED_PREFIX = "plan failed: "
+"""How the event of a plan that raised `PlanningError` starts (the error's message follows)."""
 MAX_REFINEMENTS = 4
 """How many times a stage whose object would land off its target is planned again before the hands let go (``refine``)."""
 
@@ -81,6 +83,16 @@ class CfGenStatus:
     def done(self) -> bool:
         """Whether the task is complete."""
         return self.stage < 0
+
+    @property
+    def consecutive_failures(self) -> int:
+        """How many plans failed in a row since the last one that succeeded (the trailing ``plan failed`` events)."""
+        count = 0
+        for _, text in reversed(self.events):
+            if not text.startswith(FAILED_PREFIX):
+                break
+            count += 1
+        return count
 
 
 class StageLike(Protocol):
@@ -149,7 +161,7 @@ def _failed(status: CfGenStatus, tick: int, error: PlanningError) -> CfGenStatus
         status,
         failed_plans=status.failed_plans + 1,
         retry_tick=tick + REPLAN_RETRY_TICKS,
-        events=status.events + ((tick, f"plan failed: {error}"),),
+        events=status.events + ((tick, f"{FAILED_PREFIX}{error}"),),
     )
 
 

@@ -42,6 +42,7 @@ from oc_drake.models.scene import SceneSpec
 from oc_drake.planning.output import replay_from_arrays
 from oc_drake.planning.task_planner import TaskPlanner
 from oc_drake.planning.walk import LocomotionPlanner
+from oc_drake.replanning import FAILED_PREFIX
 from oc_drake.runs import RunInterrupted, interruption, stop_on_signals, write_json, write_scene
 from oc_drake.state import ObjectStates
 from oc_drake.systems.assisted_executor import AssistedExecutor
@@ -65,6 +66,11 @@ SETTLE_S = 0.5
 GIVE_UP_FALLEN_S = 3.0
 """A physics run ends, failed, once the robot has lain fallen (`robot_fallen`) for this long: it cannot progress
 (nothing stands it up again), and the summary's ``gave_up`` says so instead of the run going on to its time limit."""
+GIVE_UP_FAILED_PLANS = 20
+"""A run ends, failed, once this many plans in a row have raised `PlanningError` (`CfGenStatus.consecutive_failures`;
+a failed plan is retried `oc_drake.replanning.REPLAN_RETRY_TICKS` later, so at least 10 s of simulated time of
+retries): CF-Gen cannot plan from where the robot and the objects are, and trying on to the time limit only costs
+wall time."""
 CHUNK_S = 0.1
 """Simulated time per `Simulator.AdvanceTo` call of the run loop (progress bar, disturbances, the end check), s."""
 
@@ -218,6 +224,10 @@ def run_task(
                 status = loop.cf_gen.status(cf_context)
                 if due_push:
                     pushes.append(_push(loop, context, t, push_velocities[len(pushes)]))
+                if status.consecutive_failures >= GIVE_UP_FAILED_PLANS:
+                    last = status.events[-1][1].removeprefix(FAILED_PREFIX)
+                    gave_up = f"planning failed {status.consecutive_failures} times in a row (last: {last})"
+                    break
                 if executor != "kinematic":
                     if not robot_fallen(loop.cf_gen.robot_input.Eval(cf_context).state):
                         fallen_since = None

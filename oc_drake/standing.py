@@ -73,6 +73,10 @@ class BalanceGains:
     """Waist pitch and roll torque per rad of torso tilt, N m/rad."""
     kd_torso: float = 4.0
     """Waist pitch and roll torque per rad/s of torso tilt rate, N m s/rad."""
+    kp_hip_roll: float = 0.0
+    """`balance_torques` only: hip roll torque per m of sideways pelvis offset in double support, N m/m (each hip)."""
+    kd_hip_roll: float = 0.0
+    """`balance_torques` only: hip roll torque per m/s of sideways pelvis velocity in double support, N m s/m."""
 
 
 class StandingController:
@@ -116,6 +120,11 @@ class StandingController:
         return self.q0 + tau / g1.KP
 
 
+PRIOR_GAINS = BalanceGains(kp_roll=150.0, kd_roll=30.0, kp_hip_roll=400.0, kd_hip_roll=80.0)
+"""`balance_torques`' gains: `BalanceGains` with the sideways balance moved from the ankle rolls to the hip rolls in
+double support (zero-action falls under the paper's pushes, measured in docs/training.md)."""
+
+
 def heading(state: RobotState) -> float:
     """The pelvis yaw, rad."""
     return float(yaw_of_rotation(quat_to_rotation(state.base_quaternion)))
@@ -123,6 +132,7 @@ def heading(state: RobotState) -> float:
 
 _ANKLE_PITCH = np.array([g1.JOINT_INDEX[f"{s}_ankle_pitch_joint"] for s in ("left", "right")])
 _ANKLE_ROLL = np.array([g1.JOINT_INDEX[f"{s}_ankle_roll_joint"] for s in ("left", "right")])
+_HIP_ROLL = np.array([g1.JOINT_INDEX[f"{s}_hip_roll_joint"] for s in ("left", "right")])
 _WAIST_PITCH = g1.JOINT_INDEX["waist_pitch_joint"]
 _WAIST_ROLL = g1.JOINT_INDEX["waist_roll_joint"]
 
@@ -164,9 +174,9 @@ def balance_torques(
         foot_contacts: (N, 2) the reference's left and right foot contact flags (0 or 1).
         foot_positions: (N, 2, 3) the left and right ankle-roll origins, world, m.
         reference_foot_positions: (N, 2, 3) the reference's, m.
-        gains: `BalanceGains()` by default.
+        gains: `PRIOR_GAINS` by default.
     """
-    g = gains or BalanceGains()
+    g = gains or PRIOR_GAINS
     p = np.atleast_2d(np.asarray(base_position, dtype=np.float64))
     quat = np.atleast_2d(np.asarray(base_quaternion, dtype=np.float64))
     v = np.atleast_2d(np.asarray(base_linear_velocity, dtype=np.float64))
@@ -193,6 +203,10 @@ def balance_torques(
     tau = np.zeros((len(p), g1.NUM_JOINTS))
     tau[:, _ANKLE_PITCH] += share * (g.kp_pitch * e[:, :1] + g.kd_pitch * de[:, :1])
     tau[:, _ANKLE_ROLL] -= share * (g.kp_roll * e[:, 1:2] + g.kd_roll * de[:, 1:2])
+    # Sideways in double support the legs and the floor form a parallelogram: the hip rolls move the load between
+    # the feet (the centre of pressure spans both), where an ankle roll beyond about 6 N m tips its 7.6 cm wide sole.
+    both = (count >= 2).astype(np.float64)  # (N, 1)
+    tau[:, _HIP_ROLL] += both * (g.kp_hip_roll * e[:, 1:2] + g.kd_hip_roll * de[:, 1:2])
     # The torso: the pelvis tilt relative to the reference's (small angles), with the waist's own offset.
     R_rel = np.einsum("nji,njk->nik", R_ref, quat_to_rotation(quat))
     tilt_roll = 0.5 * (R_rel[:, 2, 1] - R_rel[:, 1, 2])

@@ -14,7 +14,7 @@ import pytest
 from oc_drake.actions import ACTION_MODES, joint_targets, residual_targets, uses_reference
 from oc_drake.models import g1
 from oc_drake.spatial import yaw_quaternion
-from oc_drake.standing import BalanceGains, balance_torques
+from oc_drake.standing import PRIOR_GAINS, balance_torques
 
 AP = [g1.JOINT_INDEX["left_ankle_pitch_joint"], g1.JOINT_INDEX["right_ankle_pitch_joint"]]
 AR = [g1.JOINT_INDEX["left_ankle_roll_joint"], g1.JOINT_INDEX["right_ankle_roll_joint"]]
@@ -39,22 +39,63 @@ def test_on_the_reference_at_rest_there_is_no_feedback():
 
 
 def test_a_pelvis_ahead_of_the_reference_loads_both_ankles_pitch_by_kp_per_metre_and_kd_per_metre_per_second():
-    g = BalanceGains()
+    g = PRIOR_GAINS
     tau = _torques(p=(0.01, 0.0, 0.75), v=(0.1, 0.0, 0.0))
     np.testing.assert_allclose(tau[AP], [g.kp_pitch * 0.01 + g.kd_pitch * 0.1] * 2, rtol=1e-12)  # 4 + 6 N m each
     assert np.count_nonzero(tau) == 2
 
 
 def test_sideways_goes_to_the_ankle_rolls_with_the_opposite_sign_and_in_the_references_heading_frame():
-    g = BalanceGains()
+    g = PRIOR_GAINS
     # The reference faces +y (yaw 90 degrees): a pelvis 1 cm toward -x lies 1 cm to the reference's left (+y in its frame).
     tau = _torques(p=(-0.01, 0.0, 0.75), yaw=np.pi / 2, ref=_reference(np.pi / 2))
     np.testing.assert_allclose(tau[AR], [-g.kp_roll * 0.01] * 2, rtol=1e-9)
     np.testing.assert_allclose(tau[AP], [0.0, 0.0], atol=1e-12)
 
 
+def test_sideways_in_double_support_the_hip_rolls_carry_the_balance_and_in_single_support_they_do_not():
+    g = PRIOR_GAINS
+    hips = [g1.JOINT_INDEX["left_hip_roll_joint"], g1.JOINT_INDEX["right_hip_roll_joint"]]
+    tau = _torques(p=(0.0, 0.02, 0.75), v=(0.0, 0.1, 0.0))
+    np.testing.assert_allclose(tau[hips], [g.kp_hip_roll * 0.02 + g.kd_hip_roll * 0.1] * 2, rtol=1e-12)
+    np.testing.assert_allclose(tau[AR], [-(g.kp_roll * 0.02 + g.kd_roll * 0.1)] * 2, rtol=1e-12)
+    assert g.kp_hip_roll > g.kp_roll  # the hips, not the 7.6 cm wide soles, take most of it
+    np.testing.assert_array_equal(_torques(p=(0.0, 0.02, 0.75), feet=(0.0, 1.0))[hips], [0.0, 0.0])
+
+
+def test_a_zero_balanced_action_rides_out_sideways_pushes_that_the_ankle_rolls_alone_do_not():
+    import torch
+
+    import train.env.env as env_module
+    from oc_drake.standing import BalanceGains, balance_torques
+    from train.env.factory import make_tracking_env
+
+    pushes = np.array([[0.0, v] for v in (-0.5, -0.4, -0.3, 0.3, 0.4, 0.5)])
+    fell = {}
+    for name, gains in (("prior", PRIOR_GAINS), ("ankles only", BalanceGains())):
+        env = make_tracking_env(
+            task="stand", num_envs=len(pushes), seed=3, action_mode="balanced", episode_length=200, assist=False,
+            randomization=False, threads=1,
+        )  # fmt: skip
+        env_module.balance_torques = lambda *a, gains=gains: balance_torques(*a, gains=gains)
+        try:
+            env.reset()
+            fallen = np.zeros(len(pushes), dtype=bool)
+            for tick in range(150):  # pushed at 1 s, 2 s after
+                if tick == 50:
+                    qvel = np.array(env.backend.qvel())
+                    qvel[:, :2] += pushes
+                    env.backend.set_qvel(np.arange(len(pushes)), qvel)
+                _, _, dones, extras = env.step(torch.zeros(len(pushes), 29))
+                fallen |= dones.numpy().astype(bool) & ~extras["time_outs"].numpy().astype(bool)
+        finally:
+            env_module.balance_torques = balance_torques
+        fell[name] = int(fallen.sum())
+    assert fell == {"prior": 0, "ankles only": len(pushes)}
+
+
 def test_one_foot_in_contact_carries_both_shares_and_the_other_ankle_none():
-    g = BalanceGains()
+    g = PRIOR_GAINS
     tau = _torques(p=(0.0, 0.02, 0.75), feet=(0.0, 1.0))
     np.testing.assert_allclose(tau[AR], [0.0, -2 * g.kp_roll * 0.02], rtol=1e-12)
 
@@ -69,7 +110,7 @@ def test_the_error_is_relative_to_the_feet_not_the_world():
 
 
 def test_the_waist_holds_the_torso_against_a_pelvis_pitch():
-    g = BalanceGains()
+    g = PRIOR_GAINS
     pitch = 0.05
     quat = np.array([np.cos(pitch / 2), 0.0, np.sin(pitch / 2), 0.0])
     tau = balance_torques(

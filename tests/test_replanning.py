@@ -385,6 +385,23 @@ def test_a_replan_that_fails_keeps_the_plan_and_retries_later(started, fake):
     assert retried.failed_plans == 1 and retried.events[-1] == (31, "next: stage 0 (carry-box box)")
 
 
+def test_consecutive_failures_count_the_failed_plans_since_the_last_plan_that_succeeded(started, fake):
+    core, plan, status = started
+    assert status.consecutive_failures == 0
+    fake.fail_plans = "carry-box: phase lift: IK missed its hands targets by 9.9 cm"
+    tick, after = 6, status
+    for n in (1, 2, 3):  # each retry that fails again adds one
+        new, after = core.step(tick, plan, after, SNAPSHOT, _objects(), True)
+        assert new is None and after.consecutive_failures == n == after.failed_plans
+        tick = after.retry_tick
+    fake.fail_plans = None
+    new, after = core.step(tick, plan, after, SNAPSHOT, _objects(), True)
+    assert new is not None and after.consecutive_failures == 0 and after.failed_plans == 3
+    fake.fail_plans = "carry-box: no contact"
+    _, after = core.step(tick + 1, new, after, SNAPSHOT, _objects(), True)
+    assert after.consecutive_failures == 1 and after.failed_plans == 4
+
+
 def test_a_next_stage_that_fails_is_counted_too(started, fake):
     core, plan, status = started
     fake.current, fake.fail_plans = 1, "push-box: no contact"

@@ -80,6 +80,34 @@ def test_a_disturbed_carry_is_replanned_and_still_succeeds_kinematically(kind, t
     assert summary["success"], summary
 
 
+def test_a_run_whose_replans_keep_failing_gives_up(tmp_path, monkeypatch):
+    from oc_drake.errors import PlanningError
+    from oc_drake.planning.task_planner import TaskPlanner
+    from oc_drake.replanning import REPLAN_RETRY_TICKS
+    from oc_drake.run import GIVE_UP_FAILED_PLANS
+
+    first = TaskPlanner.plan_stage
+
+    def fail_replans(self, stage, robot, objects, *, replan=False):
+        if replan:
+            raise PlanningError("carry-box: phase approach: no standing pose (forced by the test)")
+        return first(self, stage, robot, objects, replan=replan)
+
+    monkeypatch.setattr(TaskPlanner, "plan_stage", fail_replans)
+    scene, task = _task("carry-box", 0)
+    # The offset at 0.04 s makes the monitor ask for a replan, which can never succeed.
+    summary = run_task(scene, task, executor="kinematic", out_dir=tmp_path, seed=0, disturb="offset", progress=False)
+    assert summary["gave_up"] == (
+        f"planning failed {GIVE_UP_FAILED_PLANS} times in a row"
+        " (last: carry-box: phase approach: no standing pose (forced by the test))"
+    )
+    failed = [e for e in summary["events"] if e[1].startswith("plan failed: ")]
+    assert len(failed) == GIVE_UP_FAILED_PLANS and summary["success"] is False
+    # Retried every REPLAN_RETRY_TICKS, and the run stopped at the last failure.
+    assert np.all(np.diff([e[0] for e in failed]) >= REPLAN_RETRY_TICKS)
+    assert summary["sim_time_s"] == pytest.approx(failed[-1][0] * 0.02, abs=0.11)
+
+
 def test_the_assisted_executor_walks_in_physics_with_a_bounded_assist(tmp_path):
     from oc_drake.assist import AssistGains
 
