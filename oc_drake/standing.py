@@ -155,8 +155,9 @@ def balance_torques(
 
     The ``balanced`` action mode's prior (`oc_drake.actions`): the stance ankles' pitch and roll push the
     pelvis toward where the reference has it relative to the stance feet, with the reference's velocity (an
-    ankle strategy, in the reference's heading frame), and the waist keeps the torso at the reference's
-    tilt. Relative to the feet, not the world: a robot whose steps land a few centimetres off the plan
+    ankle strategy, in the reference's heading frame); in double support the hip rolls push it sideways
+    (the legs and the floor form a parallelogram: the load moves between the feet instead of tipping a
+    sole); and the waist keeps the torso at the reference's tilt. Relative to the feet, not the world: a robot whose steps land a few centimetres off the plan
     keeps its weight over its own feet instead of leaning toward the planned pelvis. The gains are per loaded ankle in double
     support; a foot alone in contact carries both feet's share (twice the gain); a foot out of contact none.
     All inputs take a leading batch axis N (or none: one robot).
