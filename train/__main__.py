@@ -7,7 +7,7 @@
 - ``export``: a training checkpoint as an ONNX policy file (`train.export`).
 - ``play``: a trained policy (checkpoint or ONNX) in the MuJoCo training env, as ``replay.html`` and
   ``play.json`` (`train.play`; ``python -m train play --help``).
-- ``train``: train CF-Track (`train.train_cli`; its flags are the recipe's fields, ``python -m train train --help``).
+- ``train``: train CF-Track (`train.train_cli`; its flags are the recipe's fields, ``python -m train train --config NAME --help``).
 - ``bench``: the training env's steps per second against bare physics (`train.bench`; its flags
   are `train.bench.main` 's: ``python -m train bench --help``).
 
@@ -137,11 +137,16 @@ def _fetch(args: argparse.Namespace) -> int:
     return 0
 
 
-def _plot(argv: list[str]) -> int:
+def build_plot_parser() -> argparse.ArgumentParser:
+    """The ``python -m train plot`` argument parser."""
     parser = _Parser(prog="python -m train plot", description="A run's training curves (metrics.jsonl) as a PNG.")
     parser.add_argument("--metrics", type=Path, required=True, help="the run's metrics.jsonl")
     parser.add_argument("--out", type=Path, required=True, help="the PNG to write")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def _plot(argv: list[str]) -> int:
+    args = build_plot_parser().parse_args(argv)
     from train.plots import plot_metrics
 
     if not args.metrics.is_file():

@@ -218,8 +218,8 @@ def host_only(*, worlds: int = 1024, steps: int = 20, assist: bool = False, seed
     }
 
 
-def main(argv: Sequence[str] | None = None, prog: str = "python -m train.bench") -> int:
-    """The command line: prints the figures (one JSON object with ``--json``); returns the exit status."""
+def build_parser(prog: str = "python -m train.bench") -> argparse.ArgumentParser:
+    """The ``python -m train bench`` argument parser."""
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0] if __doc__ else None)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--worlds", type=int, default=256, help="worlds (default 256)")
@@ -233,6 +233,12 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m train.bench")
     )
     parser.add_argument("--compare-threads", action="store_true", help="also time Python threads over MjData with mj_step")
     parser.add_argument("--seed", type=int, default=0, help="scene, env and action seed (default 0)")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None, prog: str = "python -m train.bench") -> int:
+    """The command line: prints the figures (one JSON object with ``--json``); returns the exit status."""
+    parser = build_parser(prog)
     args = parser.parse_args(list(argv) if argv is not None else None)
     for name in ("worlds", "threads", "steps", "rounds"):
         if getattr(args, name) < (0 if name == "threads" else 1):

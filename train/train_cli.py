@@ -32,7 +32,8 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"error: {self.prog}: {message}\n")
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
+    """The fixed flags of ``python -m train train`` (the recipe's field overrides are tyro's, `resolve`)."""
     parser = _Parser(prog="python -m train train", add_help=False)
     parser.add_argument("--config", choices=sorted(configs.CONFIGS), default=None)
     parser.add_argument("--out", type=Path, default=None)
@@ -54,11 +55,11 @@ def _checkpoint_config(path: Path) -> TrainConfig:
 def _tyro_cli(base: TrainConfig, args: list[str], description: str) -> TrainConfig:
     """Tyro's parse of the overrides; its boxed error message becomes the project's one line (exit code 2)."""
     if any(a in ("-h", "--help") for a in args):
-        return tyro.cli(TrainConfig, default=base, args=args, prog=_parser().prog, description=description)
+        return tyro.cli(TrainConfig, default=base, args=args, prog=build_parser().prog, description=description)
     captured = io.StringIO()
     try:
         with contextlib.redirect_stderr(captured), contextlib.redirect_stdout(captured):
-            return tyro.cli(TrainConfig, default=base, args=args, prog=_parser().prog, description=description)
+            return tyro.cli(TrainConfig, default=base, args=args, prog=build_parser().prog, description=description)
     except SystemExit as e:
         text = [line.strip("│╭╮╰╯─-| ").strip() for line in captured.getvalue().splitlines()]
         text = [line for line in text if line and not line.startswith(("For full helptext", "Perhaps", "Argument helptext"))]
@@ -68,7 +69,7 @@ def _tyro_cli(base: TrainConfig, args: list[str], description: str) -> TrainConf
 
 def resolve(argv: Sequence[str]) -> tuple[TrainConfig, Path, Path | None]:
     """(config, output folder, checkpoint to resume) from the command line."""
-    known, rest = _parser().parse_known_args(list(argv))
+    known, rest = build_parser().parse_known_args(list(argv))
     if known.config is None and known.resume is None:
         raise TrainingConfigError("--config", f"required unless --resume is given; one of {', '.join(configs.CONFIGS)}")
     base = configs.make(known.config) if known.config is not None else _checkpoint_config(known.resume)
