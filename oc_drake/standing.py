@@ -158,8 +158,11 @@ def balance_torques(
     ankle strategy, in the reference's heading frame); in double support the hip rolls push it sideways
     (the legs and the floor form a parallelogram: the load moves between the feet instead of tipping a
     sole); and the waist keeps the torso at the reference's tilt. Relative to the feet, not the world: a robot whose steps land a few centimetres off the plan
-    keeps its weight over its own feet instead of leaning toward the planned pelvis. The gains are per loaded ankle in double
-    support; a foot alone in contact carries both feet's share (twice the gain); a foot out of contact none.
+    keeps its weight over its own feet instead of leaning toward the planned pelvis. The gains are per ankle of a
+    double support with the load shared equally; in double support each ankle's share follows its static load
+    (where the pelvis lies along the line between the feet, so the two shares sum to twice the gain: a foot that
+    carries little gets little, as an ankle torque on it would only tip it); a foot alone in contact carries both
+    shares (twice the gain); a foot out of contact none.
     All inputs take a leading batch axis N (or none: one robot).
 
     Args:
@@ -200,7 +203,13 @@ def balance_torques(
     support_ref = np.einsum("nf,nfi->ni", weights, np.asarray(reference_foot_positions, dtype=np.float64).reshape(-1, 2, 3))
     e = heading((p - support) - (ref[:, :3] - support_ref))
     de = heading(v - ref[:, 7:10])
-    share = feet * (2.0 / np.maximum(count, 1.0))  # (N, 2)
+    # The ankles' shares: a foot alone carries both; in double support each foot its static load, from where the
+    # pelvis lies between the feet (an ankle torque on a foot that carries little only tips that foot).
+    fp = np.asarray(foot_positions, dtype=np.float64).reshape(-1, 2, 3)
+    span = fp[:, 0, :2] - fp[:, 1, :2]
+    left = np.einsum("ni,ni->n", p[:, :2] - fp[:, 1, :2], span) / np.maximum(np.einsum("ni,ni->n", span, span), 1e-6)
+    load = 2.0 * np.stack([np.clip(left, 0.0, 1.0), 1.0 - np.clip(left, 0.0, 1.0)], axis=1)
+    share = np.where(count >= 2, load, feet * (2.0 / np.maximum(count, 1.0)))  # (N, 2), summing to 2 in contact
     tau = np.zeros((len(p), g1.NUM_JOINTS))
     tau[:, _ANKLE_PITCH] += share * (g.kp_pitch * e[:, :1] + g.kd_pitch * de[:, :1])
     tau[:, _ANKLE_ROLL] -= share * (g.kp_roll * e[:, 1:2] + g.kd_roll * de[:, 1:2])

@@ -58,7 +58,9 @@ def test_sideways_in_double_support_the_hip_rolls_carry_the_balance_and_in_singl
     hips = [g1.JOINT_INDEX["left_hip_roll_joint"], g1.JOINT_INDEX["right_hip_roll_joint"]]
     tau = _torques(p=(0.0, 0.02, 0.75), v=(0.0, 0.1, 0.0))
     np.testing.assert_allclose(tau[hips], [g.kp_hip_roll * 0.02 + g.kd_hip_roll * 0.1] * 2, rtol=1e-12)
-    np.testing.assert_allclose(tau[AR], [-(g.kp_roll * 0.02 + g.kd_roll * 0.1)] * 2, rtol=1e-12)
+    # The pelvis 0.02 m toward the left foot of feet 0.24 m apart: the left carries 0.14 / 0.24 of the weight.
+    load = 2 * np.array([0.14, 0.10]) / 0.24
+    np.testing.assert_allclose(tau[AR], -load * (g.kp_roll * 0.02 + g.kd_roll * 0.1), rtol=1e-12)
     assert g.kp_hip_roll > g.kp_roll  # the hips, not the 7.6 cm wide soles, take most of it
     np.testing.assert_array_equal(_torques(p=(0.0, 0.02, 0.75), feet=(0.0, 1.0))[hips], [0.0, 0.0])
 
@@ -92,6 +94,16 @@ def test_a_zero_balanced_action_rides_out_sideways_pushes_that_the_ankle_rolls_a
             env_module.balance_torques = balance_torques
         fell[name] = int(fallen.sum())
     assert fell == {"prior": 0, "ankles only": len(pushes)}
+
+
+def test_in_double_support_each_ankle_pushes_with_its_static_load():
+    g = PRIOR_GAINS
+    # Pelvis ahead of the reference by 1 cm and over the left foot (y = +0.12): the right foot carries nothing.
+    tau = _torques(p=(0.01, 0.12, 0.75), ref=_reference(position=(0.0, 0.12, 0.75)))
+    np.testing.assert_allclose(tau[AP], [2 * g.kp_pitch * 0.01, 0.0], rtol=1e-12, atol=1e-12)
+    # Beyond a foot the shares stay within [0, 2].
+    tau = _torques(p=(0.01, -0.3, 0.75), ref=_reference(position=(0.0, -0.3, 0.75)))
+    np.testing.assert_allclose(tau[AP], [0.0, 2 * g.kp_pitch * 0.01], rtol=1e-12, atol=1e-12)
 
 
 def test_one_foot_in_contact_carries_both_shares_and_the_other_ankle_none():
