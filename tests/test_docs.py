@@ -330,3 +330,21 @@ def test_doc_command_runs(command, tmp_path):
     assert r.stdout.strip(), command
     if " --out DIR" in command and " plan " in f" {command} ":
         assert (tmp_path / "out" / "plan.npz").is_file()
+
+
+def test_every_image_the_docs_show_exists():
+    for page in [README, *sorted(DOCS.glob("*.md"))]:
+        for target in re.findall(r"!\[[^\]]*\]\(([^)\s]+)\)", page.read_text()):
+            assert (page.parent / target).is_file(), f"{page.name}: image {target} does not exist"
+
+
+def test_the_architecture_picture_is_the_diagram_a_run_draws_today(tmp_path):
+    # docs/architecture.md shows it; write_diagram gives the same bytes every run, so a stale picture fails here.
+    from oc_drake.planning.scenarios import random_scenario
+    from oc_drake.run import run_task
+    from oc_drake.tasks.stages import single_skill_task
+
+    scene, goal = random_scenario("carry-box", 0)
+    task = single_skill_task(goal)
+    run_task(scene, task, executor="assisted", out_dir=tmp_path, seed=0, max_time_s=0.02, progress=False)
+    assert (tmp_path / "diagram.svg").read_bytes() == (DOCS / "img" / "closed_loop_assisted.svg").read_bytes()
