@@ -40,6 +40,7 @@ PURE = (
     "oc_drake.planning.supports",
     "oc_drake.planning.walk",
     "oc_drake.reference",
+    "oc_drake.rolling",
     "oc_drake.replanning",
     "oc_drake.spatial",
     "oc_drake.standing",

@@ -19,7 +19,8 @@ from typing import cast
 
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
-from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.multibody.plant import ExternallyAppliedSpatialForceMultiplexer
+from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 from pydrake.systems.primitives import Multiplexer
 
 from oc_drake.assist import AssistGains
@@ -43,6 +44,7 @@ from oc_drake.systems.object_states import ObjectStatesSystem
 from oc_drake.systems.pelvis_assist import PelvisAssist
 from oc_drake.systems.policy_executor import PolicyExecutor
 from oc_drake.systems.robot_state import RobotStateSystem
+from oc_drake.systems.rolling_resistance import RollingResistance
 from oc_drake.tasks.locomotion import LocomotionTask
 from oc_drake.tasks.task import Task
 
@@ -216,6 +218,29 @@ def build_assisted_loop(
     )
 
 
+def _connect_forces(builder: DiagramBuilder, drake: DrakeScene, wrench: OutputPort | None) -> None:
+    """The plant's applied forces: the executor's pelvis wrench (if any) and the floor's rolling resistance on every ball."""
+    plant = drake.plant
+    balls = {
+        o.name: (drake.objects[o.name], float(o.size[0]), float(o.mass)) for o in drake.spec.movable_objects if o.kind == "ball"
+    }
+    sources = [] if wrench is None else [wrench]
+    if balls:
+        rolling = builder.AddSystem(RollingResistance(plant=plant, balls=balls))
+        rolling.set_name("rolling_resistance")
+        builder.Connect(plant.get_body_poses_output_port(), rolling.body_poses_input)
+        builder.Connect(plant.get_body_spatial_velocities_output_port(), rolling.body_velocities_input)
+        sources.append(rolling.forces_output)
+    if len(sources) == 1:
+        builder.Connect(sources[0], plant.get_applied_spatial_force_input_port())
+    elif len(sources) == 2:
+        mux = builder.AddSystem(ExternallyAppliedSpatialForceMultiplexer(2))
+        mux.set_name("applied_forces")
+        for i, source in enumerate(sources):
+            builder.Connect(source, mux.get_input_port(i))
+        builder.Connect(mux.get_output_port(0), plant.get_applied_spatial_force_input_port())
+
+
 def _build_physical_loop(  # type: ignore[no-untyped-def]
     scene: SceneSpec,
     task: AnyTask,
@@ -276,7 +301,9 @@ def _build_physical_loop(  # type: ignore[no-untyped-def]
             builder.Connect(cf.plan_output, assist.plan_input)
             builder.Connect(plant.get_state_output_port(), assist.plant_state_input)
             builder.Connect(plant.get_body_poses_output_port(), assist.body_poses_input)
-            builder.Connect(assist.pelvis_wrench_output, plant.get_applied_spatial_force_input_port())
+            _connect_forces(builder, drake, assist.pelvis_wrench_output)
+        else:
+            _connect_forces(builder, drake, None)
     else:
         ex = builder.AddSystem(
             AssistedExecutor(
@@ -293,7 +320,7 @@ def _build_physical_loop(  # type: ignore[no-untyped-def]
         builder.Connect(objects.objects_output, ex.objects_input)
         builder.Connect(plant.get_state_output_port(), ex.plant_state_input)
         builder.Connect(plant.get_body_poses_output_port(), ex.body_poses_input)
-        builder.Connect(ex.pelvis_wrench_output, plant.get_applied_spatial_force_input_port())
+        _connect_forces(builder, drake, ex.pelvis_wrench_output)
         action = ex.joint_targets_output
     builder.Connect(ex.desired_state_output, plant.get_desired_state_input_port(drake.robot))
     logger = None

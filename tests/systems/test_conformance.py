@@ -68,6 +68,7 @@ SYSTEMS: dict[str, Spec] = {
     "PolicyExecutor": Spec("policy"),
     "PelvisAssist": Spec("policy_assist", {"assist": FAST, "pelvis_wrench": FAST}),
     "StandingControllerSystem": Spec("standing"),
+    "RollingResistance": Spec("assisted_ball", {"forces": FAST}, reader=True),
 }
 """Every LeafSystem but `McapLogger`: it has no outputs, and its reset is refused by design (its own test checks that)."""
 NOT_HERE = {"McapLogger", "AssistServo"}
@@ -150,9 +151,25 @@ def _physical(kind: str, tmp_path_factory) -> Loop:  # type: ignore[no-untyped-d
 
         checkpoint = random_checkpoint(tmp_path_factory.mktemp("policy") / "random.onnx")
         built = build_policy_loop(scene, task, checkpoint=checkpoint, assist_scale=0.5 if kind == "policy_assist" else 0.0)
+    elif kind == "assisted_ball":
+        scene, goal = random_scenario("kick-ball", 0)
+        built = build_assisted_loop(scene, single_skill_task(goal))
     else:
         built = build_assisted_loop(scene, task)
-    return _loop(built.diagram, lambda ctx: built.scene.set_initial_state(built.scene.plant.GetMyContextFromRoot(ctx)))
+    loop = _loop(built.diagram, lambda ctx: built.scene.set_initial_state(built.scene.plant.GetMyContextFromRoot(ctx)))
+    if kind == "assisted_ball":
+
+        def roll_the_ball(context: Any) -> None:  # so that the floor's rolling resistance has something to resist
+            from pydrake.multibody.math import SpatialVelocity
+
+            plant = built.scene.plant
+            (name,) = [o.name for o in scene.movable_objects if o.kind == "ball"]
+            plant.SetFreeBodySpatialVelocity(
+                plant.GetMyMutableContextFromRoot(context), built.scene.objects[name], SpatialVelocity([0, 5.0, 0], [0.5, 0, 0])
+            )
+
+        loop.disturb = roll_the_ball
+    return loop
 
 
 def _standing() -> Loop:

@@ -1,0 +1,61 @@
+"""Rolling resistance of a ball on the floor: one model for Drake and MuJoCo (pure numpy).
+
+Drake's point contact lets a ball roll on a flat floor without losing speed (a relocated ball once
+ended 57 m away); MuJoCo's contacts resist rolling only with ``condim`` 6 and a rolling friction
+coefficient. Both simulators get the same model, a coefficient of rolling resistance
+`ROLLING_RESISTANCE` (``C_rr``, dimensionless, the ratio of the resisting force to the load):
+
+- MuJoCo: the ball's geom has ``condim`` 6 and rolling friction ``C_rr * r`` (a length: the torque
+  that resists rolling is at most that times the normal force), `mujoco_rolling_friction`;
+- Drake: `rolling_resistance_force` applies ``C_rr * m * g`` at the ball's centre against its
+  horizontal velocity while it rests on the floor (`oc_drake.systems.rolling_resistance`).
+
+For a solid sphere rolling without slipping the two decelerate it alike: a torque ``tau`` against
+the rolling and a force ``tau / r`` at the centre both give ``a = (tau / r) / (7 m / 5)``, so
+``a = 5 C_rr g / 7`` (0.35 m/s^2 at ``C_rr`` 0.05: a ball kicked at 2 m/s rolls about 5.7 m). The load
+is taken as the ball's weight (a ball pressed down by a hand carries more; the force is only for the
+floor, where it rolls free). Below `SPEED_EPS_M_S` the force falls linearly to zero so the ball comes to
+rest without chattering.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+ROLLING_RESISTANCE = 0.05
+"""C_rr of a ball on the floor (a soccer ball on short grass is about 0.03 to 0.1; on a hard floor about 0.01)."""
+GRAVITY = 9.81
+"""m/s^2."""
+FLOOR_MARGIN_M = 5e-3
+"""A ball whose lowest point is within this of the floor (z = 0) is on it, m."""
+SPEED_EPS_M_S = 0.02
+"""Below this horizontal speed the force is proportional to the speed, m/s."""
+
+
+def mujoco_rolling_friction(radius: float) -> float:
+    """The rolling friction coefficient of a MuJoCo ball geom of ``radius`` (m): ``C_rr * radius``, m."""
+    if not (np.isfinite(radius) and radius > 0):
+        raise ValueError(f"radius: expected a positive number of metres, got {radius!r}")
+    return ROLLING_RESISTANCE * radius
+
+
+def rolling_resistance_force(position: ArrayLike, velocity: ArrayLike, radius: float, mass: float) -> FloatArray:
+    """(3,) world force, N, on the centre of a ball at ``position`` moving at ``velocity`` (both (3,), world, m, m/s).
+
+    Zero unless the ball lies on the floor (its lowest point within `FLOOR_MARGIN_M` of z = 0); there
+    ``-C_rr m g`` along its horizontal velocity, scaled down linearly below `SPEED_EPS_M_S`.
+    """
+    p = np.asarray(position, dtype=np.float64)
+    v = np.asarray(velocity, dtype=np.float64)
+    force = np.zeros(3)
+    if p[2] - radius > FLOOR_MARGIN_M:
+        return force
+    speed = float(np.hypot(v[0], v[1]))
+    if speed == 0.0:
+        return force
+    magnitude = ROLLING_RESISTANCE * mass * GRAVITY * min(1.0, speed / SPEED_EPS_M_S)
+    force[:2] = -magnitude * v[:2] / speed
+    return force

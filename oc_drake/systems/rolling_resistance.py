@@ -1,0 +1,62 @@
+"""`RollingResistance`: the floor's resistance to a rolling ball, as forces on the plant (`oc_drake.rolling`)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.multibody.math import SpatialForce
+from pydrake.multibody.plant import ExternallyAppliedSpatialForce
+from pydrake.systems.framework import Context, LeafSystem
+
+from oc_drake.rolling import rolling_resistance_force
+
+
+class RollingResistance(LeafSystem):
+    """Applies `oc_drake.rolling.rolling_resistance_force` to every ball of the plant.
+
+    .. pydrake_system::
+
+        name: RollingResistance
+        input_ports:
+        - body_poses
+        - body_spatial_velocities
+        output_ports:
+        - forces
+
+    ``forces`` is a list of `ExternallyAppliedSpatialForce`, one per ball, at its centre, in the
+    world frame; it reads the plant's state outputs (the plant's state breaks the loop), so it
+    changes at every physics step.
+
+    Args:
+        plant: the finalized plant.
+        balls: ball name -> (its body, radius m, mass kg).
+    """
+
+    def __init__(self, *, plant: Any, balls: dict[str, tuple[Any, float, float]]) -> None:
+        super().__init__()
+        self._balls = [(int(body.index()), float(radius), float(mass)) for body, radius, mass in balls.values()]
+        self.body_poses_input = self.DeclareAbstractInputPort("body_poses", plant.get_body_poses_output_port().Allocate())
+        self.body_velocities_input = self.DeclareAbstractInputPort(
+            "body_spatial_velocities", plant.get_body_spatial_velocities_output_port().Allocate()
+        )
+        self.forces_output = self.DeclareAbstractOutputPort(
+            "forces",
+            lambda: AbstractValue.Make([ExternallyAppliedSpatialForce() for _ in self._balls]),
+            self._Calc,
+            prerequisites_of_calc={self.all_input_ports_ticket()},
+        )
+
+    def _Calc(self, context: Context, output: AbstractValue) -> None:
+        poses = self.body_poses_input.Eval(context)
+        velocities = self.body_velocities_input.Eval(context)
+        forces = []
+        for index, radius, mass in self._balls:
+            X, V = poses[index], velocities[index]
+            f = ExternallyAppliedSpatialForce()
+            f.body_index = type(f.body_index)(index)
+            f.p_BoBq_B = np.zeros(3)
+            f.F_Bq_W = SpatialForce(np.zeros(3), rolling_resistance_force(X.translation(), V.translational(), radius, mass))
+            forces.append(f)
+        output.set_value(forces)

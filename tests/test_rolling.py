@@ -1,0 +1,107 @@
+"""Rolling resistance (`oc_drake.rolling`): the model, and a ball rolled on the floor of Drake and of MuJoCo.
+
+Both simulators decelerate a rolling ball as the model says (``5 C_rr g / 7``), where Drake's point
+contact alone would let it roll on at constant speed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from oc_drake.planning.scenarios import random_scenario
+from oc_drake.rolling import (
+    GRAVITY,
+    ROLLING_RESISTANCE,
+    SPEED_EPS_M_S,
+    mujoco_rolling_friction,
+    rolling_resistance_force,
+)
+
+SPEED = 1.5
+ROLL_S = 2.0
+DECELERATION = 5 * ROLLING_RESISTANCE * GRAVITY / 7
+EXPECTED_M = SPEED * ROLL_S - 0.5 * DECELERATION * ROLL_S**2  # 2.30 m (4.3 s to rest)
+
+
+def test_the_force_opposes_the_horizontal_velocity_on_the_floor_only():
+    f = rolling_resistance_force([1.0, 2.0, 0.11], [0.3, -0.4, 0.2], 0.11, 0.45)
+    np.testing.assert_allclose(f, [-0.6 * ROLLING_RESISTANCE * 0.45 * GRAVITY, 0.8 * ROLLING_RESISTANCE * 0.45 * GRAVITY, 0.0])
+    np.testing.assert_array_equal(rolling_resistance_force([0, 0, 0.2], [1.0, 0, 0], 0.11, 0.45), np.zeros(3))  # in the air
+    slow = rolling_resistance_force([0, 0, 0.11], [SPEED_EPS_M_S / 4, 0, 0], 0.11, 0.45)
+    assert slow[0] == pytest.approx(-ROLLING_RESISTANCE * 0.45 * GRAVITY / 4)
+    np.testing.assert_array_equal(rolling_resistance_force([0, 0, 0.11], [0, 0, 0], 0.11, 0.45), np.zeros(3))
+    assert mujoco_rolling_friction(0.11) == pytest.approx(ROLLING_RESISTANCE * 0.11)
+    with pytest.raises(ValueError, match="radius"):
+        mujoco_rolling_friction(-1.0)
+
+
+def _ball_scene():
+    scene, _ = random_scenario("kick-ball", 0)
+    (ball,) = [o for o in scene.movable_objects if o.kind == "ball"]
+    return scene, ball
+
+
+def _start(ball) -> tuple[np.ndarray, np.ndarray]:
+    """The ball on the floor where the scene has it (the tests move it 3 m further along x, clear of the robot), and
+    its spin for rolling along x at SPEED without slipping."""
+    p = np.array([ball.pose.position[0], ball.pose.position[1], ball.size[0]])
+    return p, np.array([0.0, SPEED / ball.size[0], 0.0])
+
+
+def test_a_ball_rolled_in_drake_slows_as_the_model_says():
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.math import SpatialVelocity
+    from pydrake.systems.analysis import Simulator
+
+    from oc_drake.models.drake_builder import build_drake_scene
+    from oc_drake.systems.rolling_resistance import RollingResistance
+
+    scene, ball = _ball_scene()
+    travelled = {}
+    for resist in (True, False):
+        drake = build_drake_scene(scene, visual=False)
+        plant = drake.plant
+        if resist:
+            rolling = drake.builder.AddSystem(
+                RollingResistance(plant=plant, balls={ball.name: (drake.objects[ball.name], ball.size[0], ball.mass)})
+            )
+            drake.builder.Connect(plant.get_body_poses_output_port(), rolling.body_poses_input)
+            drake.builder.Connect(plant.get_body_spatial_velocities_output_port(), rolling.body_velocities_input)
+            drake.builder.Connect(rolling.forces_output, plant.get_applied_spatial_force_input_port())
+        diagram = drake.builder.Build()
+        simulator = Simulator(diagram)
+        context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+        drake.set_initial_state(context)
+        body = drake.objects[ball.name]
+        p0, w0 = _start(ball)
+        plant.SetFreeBodyPose(context, body, RigidTransform(p0 + np.array([3.0, 0.0, 0.0])))
+        plant.SetFreeBodySpatialVelocity(context, body, SpatialVelocity(w0, np.array([SPEED, 0.0, 0.0])))
+        start = plant.EvalBodyPoseInWorld(context, body).translation().copy()
+        simulator.AdvanceTo(ROLL_S)
+        travelled[resist] = float(plant.EvalBodyPoseInWorld(context, body).translation()[0] - start[0])
+    assert travelled[True] == pytest.approx(EXPECTED_M, rel=0.02)  # measured 2.297 m against 2.299
+    assert travelled[False] == pytest.approx(SPEED * ROLL_S, rel=0.05)  # point contact alone: no resistance at all
+
+
+def test_a_ball_rolled_in_mujoco_slows_as_in_drake():
+    import mujoco
+
+    from oc_drake.models.mujoco_builder import build_mujoco_model, set_mujoco_initial_state
+
+    scene, ball = _ball_scene()
+    built = build_mujoco_model(scene)
+    model, data = built.model, mujoco.MjData(built.model)
+    set_mujoco_initial_state(built, data)
+    joint = model.joint(ball.name)
+    p0, w0 = _start(ball)
+    qa, va = joint.qposadr[0], joint.dofadr[0]
+    data.qpos[qa : qa + 3] = p0 + np.array([3.0, 0.0, 0.0])
+    data.qpos[qa + 3 : qa + 7] = [1.0, 0.0, 0.0, 0.0]
+    data.qvel[va : va + 3] = [SPEED, 0.0, 0.0]
+    data.qvel[va + 3 : va + 6] = w0  # the free joint's angular velocity, in the ball's frame (here the world's)
+    mujoco.mj_forward(model, data)
+    start = data.qpos[qa]
+    while data.time < ROLL_S - 1e-9:
+        mujoco.mj_step(model, data)
+    assert data.qpos[qa] - start == pytest.approx(EXPECTED_M, rel=0.02)  # measured 2.299 m
