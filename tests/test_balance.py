@@ -249,3 +249,19 @@ def test_fallen_is_stricter_than_not_upright():
     crouch = robot(0.42, 35.0)  # lower and more pitched than upright allows: not upright, not fallen
     assert not robot_upright(crouch) and not robot_fallen(crouch)
     assert robot_fallen(robot(0.25, 0.0)) and robot_fallen(robot(0.7, 70.0))
+
+
+def test_the_committed_balanced_policy_is_a_balanced_file_with_its_resumable_checkpoint():
+    from pathlib import Path
+
+    import torch
+
+    from oc_drake.run import load_checkpoint
+
+    root = Path(__file__).resolve().parents[1] / "checkpoints"
+    policy = load_checkpoint(root / "cf_track_cpu_balanced.onnx")
+    assert policy.metadata.action_mode == "balanced"
+    checkpoint = torch.load(root / "cf_track_cpu_balanced" / "latest.pt", weights_only=True)
+    assert checkpoint["iteration"] == 2300 and json.loads(checkpoint["config"])["env"]["action_mode"] == "balanced"
+    rows = (root / "cf_track_cpu_balanced" / "metrics.jsonl").read_text().splitlines()
+    assert json.loads(rows[-1])["iteration"] == 2300  # the metrics end where the checkpoint does (docs/training.md)
