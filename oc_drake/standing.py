@@ -130,6 +130,32 @@ def heading(state: RobotState) -> float:
     return float(yaw_of_rotation(quat_to_rotation(state.base_quaternion)))
 
 
+def state_balance_torques(
+    state: RobotState,
+    reference_pelvis: ArrayLike,
+    reference_joints: ArrayLike,
+    foot_contacts: ArrayLike,
+    foot_positions: ArrayLike,
+    reference_foot_positions: ArrayLike,
+    gains: BalanceGains | None = None,
+) -> FloatArray:
+    """`balance_torques` of the robot in ``state`` (one robot or a batch), the other arguments as there."""
+    return balance_torques(
+        state.base_position,
+        state.base_quaternion,
+        state.base_linear_velocity,
+        state.base_angular_velocity,
+        state.joint_positions,
+        state.joint_velocities,
+        reference_pelvis,
+        reference_joints,
+        foot_contacts,
+        foot_positions,
+        reference_foot_positions,
+        gains,
+    )
+
+
 _ANKLE_PITCH = np.array([g1.JOINT_INDEX[f"{s}_ankle_pitch_joint"] for s in ("left", "right")])
 _ANKLE_ROLL = np.array([g1.JOINT_INDEX[f"{s}_ankle_roll_joint"] for s in ("left", "right")])
 _HIP_ROLL = np.array([g1.JOINT_INDEX[f"{s}_hip_roll_joint"] for s in ("left", "right")])

@@ -69,7 +69,7 @@ def test_a_zero_balanced_action_rides_out_sideways_pushes_that_the_ankle_rolls_a
     import torch
 
     import train.env.env as env_module
-    from oc_drake.standing import BalanceGains, balance_torques
+    from oc_drake.standing import BalanceGains, state_balance_torques
     from train.env.factory import make_tracking_env
 
     pushes = np.array([[0.0, v] for v in (-0.5, -0.4, -0.3, 0.3, 0.4, 0.5)])
@@ -79,7 +79,7 @@ def test_a_zero_balanced_action_rides_out_sideways_pushes_that_the_ankle_rolls_a
             task="stand", num_envs=len(pushes), seed=3, action_mode="balanced", episode_length=200, assist=False,
             randomization=False, threads=1,
         )  # fmt: skip
-        env_module.balance_torques = lambda *a, gains=gains: balance_torques(*a, gains=gains)
+        env_module.state_balance_torques = lambda *a, gains=gains: state_balance_torques(*a, gains=gains)
         try:
             env.reset()
             fallen = np.zeros(len(pushes), dtype=bool)
@@ -91,7 +91,7 @@ def test_a_zero_balanced_action_rides_out_sideways_pushes_that_the_ankle_rolls_a
                 _, _, dones, extras = env.step(torch.zeros(len(pushes), 29))
                 fallen |= dones.numpy().astype(bool) & ~extras["time_outs"].numpy().astype(bool)
         finally:
-            env_module.balance_torques = balance_torques
+            env_module.state_balance_torques = state_balance_torques
         fell[name] = int(fallen.sum())
     assert fell == {"prior": 0, "ankles only": len(pushes)}
 

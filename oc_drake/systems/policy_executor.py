@@ -24,7 +24,7 @@ from oc_drake.observation import (
 from oc_drake.plan import Plan
 from oc_drake.policy.metadata import check_matches, executor_metadata
 from oc_drake.policy.onnx_policy import OnnxPolicy, load_policy
-from oc_drake.standing import balance_torques
+from oc_drake.standing import state_balance_torques
 from oc_drake.state import ObjectStates, RobotSnapshot
 from oc_drake.systems.contact_flow_sampler import control_tick, plan_flow
 from oc_drake.systems.profiling import timed_callback
@@ -170,14 +170,8 @@ class PolicyExecutor(LeafSystem):
             feedforward = command.feedforward
             if self.action_mode == "balanced":
                 robot = expect(self.robot_input.Eval(context), RobotSnapshot, "robot")
-                s = robot.state
-                balance = balance_torques(
-                    s.base_position,
-                    s.base_quaternion,
-                    s.base_linear_velocity,
-                    s.base_angular_velocity,
-                    s.joint_positions,
-                    s.joint_velocities,
+                balance = state_balance_torques(
+                    robot.state,
                     command.pelvis,
                     reference.joint_positions[frame],
                     reference.contacts[frame, 2:4],

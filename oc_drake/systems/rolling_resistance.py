@@ -36,7 +36,7 @@ class RollingResistance(LeafSystem):
 
     def __init__(self, *, plant: Any, balls: dict[str, tuple[Any, float, float]]) -> None:
         super().__init__()
-        self._balls = [(int(body.index()), float(radius), float(mass)) for body, radius, mass in balls.values()]
+        self._balls = [(body.index(), float(radius), float(mass)) for body, radius, mass in balls.values()]
         self.body_poses_input = self.DeclareAbstractInputPort("body_poses", plant.get_body_poses_output_port().Allocate())
         self.body_velocities_input = self.DeclareAbstractInputPort(
             "body_spatial_velocities", plant.get_body_spatial_velocities_output_port().Allocate()
@@ -53,9 +53,9 @@ class RollingResistance(LeafSystem):
         velocities = self.body_velocities_input.Eval(context)
         forces = []
         for index, radius, mass in self._balls:
-            X, V = poses[index], velocities[index]
+            X, V = poses[int(index)], velocities[int(index)]
             f = ExternallyAppliedSpatialForce()
-            f.body_index = type(f.body_index)(index)
+            f.body_index = index
             f.p_BoBq_B = np.zeros(3)
             f.F_Bq_W = SpatialForce(np.zeros(3), rolling_resistance_force(X.translation(), V.translational(), radius, mass))
             forces.append(f)

@@ -76,17 +76,23 @@ def test_a_two_handed_keyframe_starts_from_the_nearest_candidate(builder, monkey
         ),
         skill="test", phase="crouch", object_pose=np.zeros(7), balanced=True,
     )  # fmt: skip
-    tried = []
+    tried = _record_guesses(builder, monkeypatch)
+    anchor = builder.anchor_at_palms(crouch, 0.0)
+    builder.hands_keyframe(_standing(), 0.0, anchor, skill="test", phase="grasp", object_pose=np.zeros(7), alternatives=[crouch])
+    assert np.array_equal(tried[0], crouch.joint_positions)
+
+
+def _record_guesses(builder: KeyframeBuilder, monkeypatch) -> list[np.ndarray]:  # type: ignore[no-untyped-def]
+    """The joint positions of every guess the builder's IK is started from, in order (the list fills as it solves)."""
+    tried: list[np.ndarray] = []
     solve = builder.ik.solve
 
-    def recording(targets, guess, **kw):
+    def recording(targets, guess, **kw):  # type: ignore[no-untyped-def]
         tried.append(guess.joint_positions.copy())
         return solve(targets, guess, **kw)
 
     monkeypatch.setattr(builder.ik, "solve", recording)
-    anchor = builder.anchor_at_palms(crouch, 0.0)
-    builder.hands_keyframe(_standing(), 0.0, anchor, skill="test", phase="grasp", object_pose=np.zeros(7), alternatives=[crouch])
-    assert np.array_equal(tried[0], crouch.joint_positions)
+    return tried
 
 
 def _crouched(builder: KeyframeBuilder) -> Keyframe:
@@ -155,14 +161,7 @@ def test_the_nominal_posture_is_the_last_resort_even_when_its_palms_are_nearest(
     # Targets at the standing posture's own palms, started from a crouch with no restarts (upright):
     # the crouch is tried first; the nominal posture (no hold) only after it fails.
     crouch = _crouched(builder)
-    tried = []
-    solve = builder.ik.solve
-
-    def recording(targets, guess, **kw):
-        tried.append(guess.joint_positions.copy())
-        return solve(targets, guess, **kw)
-
-    monkeypatch.setattr(builder.ik, "solve", recording)
+    tried = _record_guesses(builder, monkeypatch)
     anchor = builder.anchor_at_palms(_standing(), 0.0)
     builder.hands_keyframe(crouch, 0.0, anchor, skill="test", phase="lift", object_pose=np.zeros(7), upright=True)
     assert np.array_equal(tried[0], crouch.joint_positions)

@@ -53,7 +53,7 @@ from oc_drake.observation import (
     residual_extras,
 )
 from oc_drake.spatial import quat_to_rotation, rotation_to_quat
-from oc_drake.standing import balance_torques
+from oc_drake.standing import state_balance_torques
 from oc_drake.state import BodyPoses, RobotState
 from oc_drake.timing import CONTROL_PERIOD_S, PHYSICS_TIME_STEP_S, SUBSTEPS
 from train.env.amp import AMP_FRAME_SIZE, AMP_HISTORY, ExpertMotion, amp_frame, sample_expert_windows
@@ -520,14 +520,8 @@ class TrackingEnv:
             if self.cfg.action_mode == "balanced" and worlds is None:
                 # The balance prior, from the state the policy observed at this tick (as the Drake executor's update
                 # reads it). The targets held before an episode's first tick carry none (Drake's start at the nominal pose).
-                s = self._state
-                feedforward = feedforward + balance_torques(
-                    s.base_position,
-                    s.base_quaternion,
-                    s.base_linear_velocity,
-                    s.base_angular_velocity,
-                    s.joint_positions,
-                    s.joint_velocities,
+                feedforward = feedforward + state_balance_torques(
+                    self._state,
                     self._refs.pelvis[rows, k],
                     self._refs.joints[rows, k],
                     self._refs.frames[rows, k, _FOOT_CONTACT_COLUMNS],
