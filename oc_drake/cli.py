@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import shlex
 import stat
 import sys
 import tempfile
@@ -103,6 +104,13 @@ def _finite_float(text: str) -> float:
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"must be finite, got {text[:40]!r}")
     return value
+
+
+def _seed_list(text: str) -> list[int]:
+    seeds = [_seed(part.strip()) for part in text.split(",")]
+    if len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"a seed appears twice in {text[:80]!r}")
+    return seeds
 
 
 def _positive_int(text: str) -> int:
@@ -252,6 +260,60 @@ def build_parser() -> argparse.ArgumentParser:
     layout.add_argument("--scene", type=_path, help="a scene YAML file whose boxes to arrange")
     layout.add_argument("--seed", type=_seed, default=0, help="seed of the generated scene (without --scene)")
     layout.add_argument("--out", type=_path, default=Path("plan.json"), help="the plan JSON to write (default plan.json)")
+
+    ev = sub.add_parser(
+        "eval",
+        help="the paper's evaluation protocol: success, errors and replans over randomized episodes of a task",
+        description=(
+            "Run --episodes randomized episodes of --task for each of --seeds (the paper's protocol, docs/benchmark.md; the "
+            "episodes depend only on the task, the seed and the index, so every executor, worker count and backend runs the "
+            "same ones) in the closed loop, and write results.json, results.md, plots and one record per episode "
+            "(episodes.jsonl) into --out. Rerunning the same command on the same --out resumes an interrupted eval."
+        ),
+    )
+    ev.add_argument(
+        "--task",
+        required=True,
+        choices=list(_SKILLS + _CHAINS + _LOCOMOTION + _LONG),
+        help="a meta-skill, chaining or locomotion task, or a long-horizon protocol (protocol-i, protocol-iii)",
+    )
+    ev.add_argument("--executor", required=True, choices=["kinematic", "assisted", "policy"], help="what turns plans into motion")
+    ev.add_argument("--checkpoint", type=Path, help="the policy file (.onnx) for --executor policy")
+    ev.add_argument(
+        "--assist-scale",
+        type=_finite_float,
+        default=0.0,
+        metavar="S",
+        help="with --executor policy: the pelvis wrench times S (default 0)",
+    )
+    ev.add_argument("--episodes", type=_positive_int, default=200, help="episodes per seed (default 200, the paper's)")
+    ev.add_argument(
+        "--seeds", type=_seed_list, default=[0, 1, 2, 3, 4], help="comma-separated seeds (default 0,1,2,3,4, the paper's five)"
+    )
+    ev.add_argument("--out", type=_path, required=True, help="the eval's folder (a new one, or the folder of the eval to resume)")
+    ev.add_argument("--workers", type=_positive_int, default=1, help="episodes run at once: processes, or Ray tasks (default 1)")
+    ev.add_argument("--backend", choices=["local", "ray"], default="local", help="local processes (default) or Ray tasks")
+    ev.add_argument("--ray-address", help="with --backend ray: the cluster to join (default: start a local Ray instance)")
+    ev.add_argument(
+        "--disturb",
+        choices=["drop", "offset", "push"],
+        help="drop: the carried object falls mid-transport; offset: it moves up to 10 cm / 90 deg after the first plan; push: pelvis pushes",
+    )
+    ev.add_argument(
+        "--max-time",
+        type=_duration,
+        metavar="S",
+        help=f"simulated seconds per episode at most (default {DEFAULT_RUN_S:g}; a stand's length, {STAND_S:g}; a protocol's, 600)",
+    )
+    ev.add_argument(
+        "--keep-runs", action="store_true", help="keep every episode's log.mcap and replay.html (default: its summary.json only)"
+    )
+    ev.add_argument(
+        "--no-replanning",
+        action="store_true",
+        help="switch CF-Gen's online replanning off (the paper's R_succ; default on: R_succ*)",
+    )
+    ev.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     bench = sub.add_parser(
         "bench",
@@ -440,6 +502,9 @@ def _bench(args: argparse.Namespace) -> int:
 _SKILLS = ("carry-box", "relocate-ball", "push-suitcase", "slide-box", "kick-ball")
 _CHAINS = ("stack-boxes", "push-stack", "carry-push", "relocate-kick", "push-relocate")
 _LOCOMOTION = ("stand", "walk-to")
+_LONG = ("protocol-i", "protocol-iii")
+_EVAL_DEFAULT_S = {"stand": STAND_S, "protocol-i": 600.0, "protocol-iii": 600.0}
+"""``eval --max-time``'s default where it is not `DEFAULT_RUN_S`: a stand's length; the long protocols' 10 minutes."""
 
 
 def _plan(args: argparse.Namespace) -> int:
@@ -600,6 +665,55 @@ def _diagram(args: argparse.Namespace) -> int:
     return 0
 
 
+def _eval(args: argparse.Namespace) -> int:
+    from oc_drake.evaluation.evaluate import EVAL_FILE, EvalInterrupted, evaluate
+    from oc_drake.evaluation.runner import EvalConfig
+
+    info = _lstat(args.out, "--out")
+    if info is None:
+        _check_creatable(args.out, "--out")
+    elif stat.S_ISLNK(info.st_mode):
+        raise UsageError("--out", f"{str(args.out)!r} is a symbolic link; give a real folder (links are not followed)")
+    if args.ray_address is not None and args.backend != "ray":
+        raise UsageError("--ray-address", "goes with --backend ray")
+    config = EvalConfig(
+        task=args.task,
+        executor=args.executor,
+        checkpoint=None if args.checkpoint is None else str(args.checkpoint),
+        assist_scale=args.assist_scale,
+        disturb=args.disturb,
+        max_time_s=args.max_time if args.max_time is not None else _EVAL_DEFAULT_S.get(args.task, DEFAULT_RUN_S),
+        keep_runs=args.keep_runs,
+        replanning=not args.no_replanning,
+    )
+    resumed = (args.out / EVAL_FILE).exists()
+    try:
+        result = evaluate(
+            config,
+            seeds=args.seeds,
+            episodes_per_seed=args.episodes,
+            out_dir=args.out,
+            workers=args.workers,
+            backend=args.backend,
+            ray_address=args.ray_address,
+            progress=not args.no_progress,
+            command="oc-drake " + shlex.join(args.argv),
+        )
+    except EvalInterrupted as e:
+        print(str(e), file=sys.stderr)
+        return 130
+    r = result.results
+    error = r["final_object_error_mean"] if r["final_object_error_mean"] is not None else r["goal_distance_mean"]
+    print(
+        f"{args.task} ({args.executor}): success {100 * r['success_rate_mean']:.1f} % ± {100 * r['success_rate_std']:.1f} over "
+        f"{len(r['seeds'])} seed(s) of {r['episodes']} episodes; final error "
+        f"{'n/a' if error is None else f'{error:.3f} m'}; replans {r['replans_mean'] if r['replans_mean'] is not None else float('nan'):.2f}"
+        + (f" ({result.ran} run now, the rest resumed)" if resumed else "")
+    )
+    print(f"wrote {args.out}/: results.json, results.md, episodes.jsonl and plots")
+    return 0
+
+
 def _run(args: argparse.Namespace) -> int:
     if args.checkpoint is not None and args.executor != "policy":
         raise UsageError("--checkpoint", f"goes with --executor policy; the {args.executor} executor reads no policy")
@@ -726,6 +840,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     error: <type>: <message> (traceback saved to <path>)``).
     """
     args = build_parser().parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     try:
         if args.command == "demo":
             return _demo(args)
@@ -739,6 +854,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run(args)
         if args.command == "diagram":
             return _diagram(args)
+        if args.command == "eval":
+            return _eval(args)
     except OcDrakeError as e:
         print(f"error: {_one_line(str(e), _MAX_USER_MESSAGE)}", file=sys.stderr)
         return 2

@@ -21,6 +21,7 @@ Shape and timing of a phase (from a start keyframe to an end keyframe):
 
 from __future__ import annotations
 
+import atexit
 import enum
 import math
 from collections.abc import Sequence
@@ -157,7 +158,14 @@ def _alpha_limits(start: Keyframe, end: Keyframe, table: FloatArray) -> tuple[fl
     return V, A, J
 
 
-_OTG = Ruckig(1)
+_OTG: Ruckig | None = Ruckig(1)
+
+
+@atexit.register
+def _release_otg() -> None:
+    """Free the ruckig solver before the interpreter's teardown, where nanobind would report it as leaked."""
+    global _OTG
+    _OTG = None
 
 
 def profile_positions(trajectory: Trajectory, times: FloatArray) -> FloatArray:
@@ -218,6 +226,7 @@ def _time_phase(
         inp.current_position, inp.target_position = [0.0], [1.0]
         inp.max_velocity, inp.max_acceleration, inp.max_jerk = [V], [A], [J]
         trajectory = Trajectory(1)
+        assert _OTG is not None, "ruckig's solver is released only at interpreter exit"
         result = _OTG.calculate(inp, trajectory)
         if result not in (Result.Working, Result.Finished):
             raise InvalidReferenceError(f"ruckig could not time the phase: {result}")

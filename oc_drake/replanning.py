@@ -171,16 +171,22 @@ class Replanner:
     Args:
         planner: the task planner (CF-Gen for the scene and the task).
         phase_check_deviation: the phase-boundary check's threshold (`oc_drake.monitor.object_deviation`, m).
+        replanning: ``False`` switches online replanning off (the paper's R_succ against its R_succ*):
+            triggers 1, 4 and 5 (task undone, monitor request, object off-plan or about to land off
+            target at a phase end) are ignored; each stage is still planned when the previous one ends.
 
     Raises:
         ValueError: ``phase_check_deviation`` is not positive and finite.
     """
 
-    def __init__(self, *, planner: StagePlanner, phase_check_deviation: float = PHASE_CHECK_DEVIATION) -> None:
+    def __init__(
+        self, *, planner: StagePlanner, phase_check_deviation: float = PHASE_CHECK_DEVIATION, replanning: bool = True
+    ) -> None:
         if not (np.isfinite(phase_check_deviation) and phase_check_deviation > 0):
             raise ValueError(f"phase_check_deviation: must be positive and finite, got {phase_check_deviation!r}")
         self.planner = planner
         self.phase_check_deviation = float(phase_check_deviation)
+        self.replanning = bool(replanning)
 
     def initial(self, tick: int, robot: RobotSnapshot | RobotState, objects: ObjectStates) -> tuple[Plan, CfGenStatus]:
         """The first plan, starting at ``tick``, and the status that goes with it.
@@ -219,6 +225,8 @@ class Replanner:
         frame = plan.frame(tick)
         ref = plan.reference
         if status.done:
+            if not self.replanning:
+                return None, status
             stage = self.planner.current_stage(objects, status.reached)
             if stage is None or tick < status.retry_tick:
                 return None, status
@@ -233,6 +241,8 @@ class Replanner:
                 pass  # a plan failed a moment ago: keep tracking the current one until the retry tick
             elif frame >= ref.num_frames - 1:
                 new, status = self._start_stage(tick, state, objects, status, "next", replan=False)
+            elif not self.replanning:
+                status = status if phase == status.last_phase else replace(status, last_phase=phase)
             elif replan_requested and tick > plan.start_tick:
                 new, status = self._start_stage(tick, state, objects, status, "replan: monitor request", replan=True)
             elif phase != status.last_phase and frame > 0:

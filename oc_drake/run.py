@@ -135,6 +135,7 @@ def run_task(
     disturb: str | None = None,
     gains: AssistGains | None = None,
     assist_scale: float = 0.0,
+    replanning: bool = True,
 ) -> dict[str, Any]:
     """Run ``task`` until it completes (or ``max_time_s``); write ``log.mcap``, ``replay.html``, ``summary.json``, ``diagram.svg``.
 
@@ -162,6 +163,8 @@ def run_task(
             policy loop's scaled assist.
         assist_scale: ``policy`` only: the assisted executor's pelvis wrench times this, in [0, 1],
             added to the policy's loop (0: none).
+        replanning: ``False`` switches CF-Gen's online replanning off (`oc_drake.replanning.Replanner`;
+            the summary's ``replanning`` says which).
     """
     check_run_options(executor, task, disturb, assist_scale)
     policy = None
@@ -177,13 +180,20 @@ def run_task(
     log_path = out_dir / "log.mcap"
     loop: ClosedLoop
     if executor == "kinematic":
-        loop = build_kinematic_loop(scene, task, log_path=log_path)
+        loop = build_kinematic_loop(scene, task, log_path=log_path, replanning=replanning)
     elif executor == "assisted":
-        loop = build_assisted_loop(scene, task, log_path=log_path, gains=gains, meshcat=meshcat)
+        loop = build_assisted_loop(scene, task, log_path=log_path, gains=gains, meshcat=meshcat, replanning=replanning)
     else:
         assert policy is not None
         loop = build_policy_loop(
-            scene, task, checkpoint=policy, log_path=log_path, meshcat=meshcat, assist_scale=assist_scale, gains=gains
+            scene,
+            task,
+            checkpoint=policy,
+            log_path=log_path,
+            meshcat=meshcat,
+            assist_scale=assist_scale,
+            gains=gains,
+            replanning=replanning,
         )
     simulator = Simulator(loop.diagram)
     if loop.scene is not None:
@@ -284,6 +294,7 @@ def run_task(
         "interrupted": interrupted_by is not None,
         "interrupted_by": interrupted_by,
         "gave_up": gave_up,
+        "replanning": replanning,
     }
     events: list[list[Any]] = []
     try:

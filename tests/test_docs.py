@@ -63,6 +63,7 @@ NOT_RUN: dict[str, str] = {
     "oc-drake layout heart --objects 6 [--scene S.yaml] [--out F.json]": SYNOPSIS,
     "oc-drake layout word --word OC [--scene S.yaml] [--out F.json]": SYNOPSIS,
     "oc-drake bench sampler [--json] [--repeat N]": SYNOPSIS,
+    "oc-drake eval --task TASK --executor E --episodes N --seeds 0,1,2,3,4 --out DIR [--workers N] [--backend local|ray]": SYNOPSIS,
     "oc-drake bench plan [--json] [--repeat N]": SYNOPSIS,
     "oc-drake bench loop [--json] [--repeat N]": SYNOPSIS,
     "python -m train references --skills carry-box,walk-to,... --count N --out DIR [--seed S] [--workers K]": SYNOPSIS,

@@ -464,3 +464,24 @@ def test_a_task_undone_that_cannot_be_replanned_waits_for_the_retry_tick(done, f
 def test_a_bad_phase_check_threshold_is_refused(fake, value):
     with pytest.raises(ValueError, match=f"phase_check_deviation: must be positive and finite, got {value!r}"):
         Replanner(planner=fake, phase_check_deviation=value)
+
+
+def test_with_replanning_off_only_the_stage_machine_plans(fake):
+    core = Replanner(planner=fake, replanning=False)
+    plan, status = core.initial(0, SNAPSHOT, _objects())
+    fake.calls.clear()
+    # A monitor request and an object far off-plan at a phase boundary: ignored, the phase noted.
+    new, after = core.step(2, plan, status, SNAPSHOT, _objects(), True)
+    assert new is None and after == status
+    new, after = core.step(APPROACH_FRAMES, plan, status, SNAPSHOT, _objects(dx=0.5), True)
+    assert new is None and after == replace(status, last_phase="lift") and fake.planned() == []
+    # The plan's end still plans the next stage, and the task's end stands up.
+    fake.current = 1
+    new, after = core.step(FRAMES - 1, plan, after, SNAPSHOT, _objects(), False)
+    assert new is not None and new.reference.stage[0] == 1 and after.replans == 0
+    fake.current = None
+    new, done = core.step(FRAMES - 1 + FRAMES, new, after, SNAPSHOT, _objects(), False)
+    assert new is not None and done.done
+    # A task undone after the end is left undone.
+    fake.current = 0
+    assert core.step(5 * FRAMES, new, done, SNAPSHOT, _objects(), False) == (None, done)

@@ -49,11 +49,14 @@ class CfGenSystem(LeafSystem):
     Args:
         planner: the task planner (CF-Gen for the scene and the task).
         phase_check_deviation: the phase-boundary check's threshold (`oc_drake.monitor.object_deviation`, m).
+        replanning: ``False`` switches online replanning off (`oc_drake.replanning.Replanner`).
     """
 
-    def __init__(self, *, planner: TaskPlanner, phase_check_deviation: float = PHASE_CHECK_DEVIATION) -> None:
+    def __init__(
+        self, *, planner: TaskPlanner, phase_check_deviation: float = PHASE_CHECK_DEVIATION, replanning: bool = True
+    ) -> None:
         super().__init__()
-        self._replanner = Replanner(planner=planner, phase_check_deviation=phase_check_deviation)
+        self._replanner = Replanner(planner=planner, phase_check_deviation=phase_check_deviation, replanning=replanning)
         self.robot_input = self.DeclareAbstractInputPort("robot", AbstractValue.Make(None))
         self.objects_input = self.DeclareAbstractInputPort("objects", AbstractValue.Make(None))
         self.replan_request_input = self.DeclareVectorInputPort("replan_request", 1)

@@ -77,13 +77,17 @@ def build_kinematic_loop(
     log_path: Path | None = None,
     config: CfGenConfig | None = None,
     monitor: MonitorConfig | None = None,
+    replanning: bool = True,
 ) -> ClosedLoop:
-    """The closed loop with the kinematic executor; every wire logged to ``log_path`` when given."""
+    """The closed loop with the kinematic executor; every wire logged to ``log_path`` when given.
+
+    ``replanning`` ``False`` switches CF-Gen's online replanning off (`oc_drake.replanning.Replanner`), as in every loop.
+    """
     builder = DiagramBuilder()
     ex = builder.AddSystem(KinematicExecutor(robot=robot_state_from_scene(scene), objects=object_states_from_scene(scene)))
     ex.set_name("kinematic_executor")
     planner, cf, sampler, mon = _add_planning(
-        builder, scene, task, config, monitor, PHASE_CHECK_DEVIATION, ex.robot_output, ex.objects_output
+        builder, scene, task, config, monitor, PHASE_CHECK_DEVIATION, ex.robot_output, ex.objects_output, replanning
     )
     builder.Connect(cf.plan_output, ex.plan_input)
     logger = None
@@ -95,13 +99,23 @@ def build_kinematic_loop(
 
 
 def _add_planning(  # type: ignore[no-untyped-def]
-    builder: DiagramBuilder, scene: SceneSpec, task: AnyTask, config, monitor, phase_check: float, robot_port, objects_port
+    builder: DiagramBuilder,
+    scene: SceneSpec,
+    task: AnyTask,
+    config,
+    monitor,
+    phase_check: float,
+    robot_port,
+    objects_port,
+    replanning: bool = True,
 ) -> tuple[TaskPlanner | LocomotionPlanner, CfGenSystem, ContactFlowSampler, FailureMonitorSystem]:
     """CF-Gen, the sampler and the monitor, wired to each other and to the robot and object ports."""
     planner: TaskPlanner | LocomotionPlanner
     planner = LocomotionPlanner(scene, task, config) if isinstance(task, LocomotionTask) else TaskPlanner(scene, task, config)
     # CfGenSystem calls only what oc_drake.replanning.StagePlanner lists, which both planners offer.
-    cf = builder.AddSystem(CfGenSystem(planner=cast(TaskPlanner, planner), phase_check_deviation=phase_check))
+    cf = builder.AddSystem(
+        CfGenSystem(planner=cast(TaskPlanner, planner), phase_check_deviation=phase_check, replanning=replanning)
+    )
     cf.set_name("cf_gen")
     sampler = builder.AddSystem(ContactFlowSampler())
     sampler.set_name("contact_flow_sampler")
@@ -145,6 +159,7 @@ def build_policy_loop(
     monitor: MonitorConfig | None = None,
     assist_scale: float = 0.0,
     gains: AssistGains | None = None,
+    replanning: bool = True,
 ) -> ClosedLoop:
     """The plant (robot and objects, PD actuators, 0.005 s) driven by the CF-Track policy in the closed loop.
 
@@ -173,6 +188,7 @@ def build_policy_loop(
         monitor=monitor,
         assist_scale=assist_scale,
         gains=gains,
+        replanning=replanning,
     )
 
 
@@ -204,6 +220,7 @@ def build_assisted_loop(
     gains: AssistGains | None = None,
     meshcat: Meshcat | None = None,
     monitor: MonitorConfig | None = None,
+    replanning: bool = True,
 ) -> ClosedLoop:
     """The plant driven by the assisted executor: joint PD on the plan plus a bounded pelvis wrench.
 
@@ -214,7 +231,15 @@ def build_assisted_loop(
         steps = LOCOMOTION_STEP_LIMITS if isinstance(task, LocomotionTask) else StepLimits()
         config = CfGenConfig(limits=ASSISTED_LIMITS, step_limits=steps)
     return _build_physical_loop(
-        scene, task, "assisted", gains=gains, log_path=log_path, config=config, meshcat=meshcat, monitor=monitor
+        scene,
+        task,
+        "assisted",
+        gains=gains,
+        log_path=log_path,
+        config=config,
+        meshcat=meshcat,
+        monitor=monitor,
+        replanning=replanning,
     )
 
 
@@ -253,6 +278,7 @@ def _build_physical_loop(  # type: ignore[no-untyped-def]
     gains: AssistGains | None = None,
     monitor: MonitorConfig | None = None,
     assist_scale: float = 0.0,
+    replanning: bool = True,
 ) -> ClosedLoop:
     """The plant, its state readers, the planning half and an executor of ``kind`` (``policy`` or ``assisted``)."""
     drake = build_drake_scene(scene, visual=meshcat is not None)
@@ -274,6 +300,7 @@ def _build_physical_loop(  # type: ignore[no-untyped-def]
         PHYSICAL_PHASE_CHECK_DEVIATION,
         robot.robot_output,
         objects.objects_output,
+        replanning,
     )
     ex: PolicyExecutor | AssistedExecutor
     assist: PelvisAssist | None = None

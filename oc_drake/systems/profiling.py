@@ -27,6 +27,52 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 TRACE_TOLERANCE_S = 1e-9
 """A call at most this much after ``trace_until_s`` is still traced (event times are sums of floats), s."""
+EXACT_SAMPLES = 10_000
+"""A system's durations are kept one by one up to this many (exact percentiles); beyond, in `Durations`' histogram."""
+HISTOGRAM_RATIO = 1.005
+"""Width of a histogram bin, as the ratio of its edges (a percentile from it is within 0.25 %)."""
+HISTOGRAM_RANGE_S = (1e-7, 1e3)
+"""Durations the histogram resolves, s (shorter and longer ones fall into its end bins)."""
+_BINS = int(np.ceil(np.log(HISTOGRAM_RANGE_S[1] / HISTOGRAM_RANGE_S[0]) / np.log(HISTOGRAM_RATIO)))
+
+
+class Durations:
+    """One system's callback durations in bounded memory: a run of hours must not grow the process.
+
+    The first `EXACT_SAMPLES` are kept as they are (percentiles exact, as before); then they are
+    folded into a histogram of log-spaced bins (`HISTOGRAM_RATIO` wide) and every later duration only
+    counts in its bin. The count and the total stay exact.
+    """
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.total_s = 0.0
+        self._exact: list[float] | None = []
+        self._histogram = np.zeros(0, dtype=np.int64)
+
+    @staticmethod
+    def _bin(seconds: float | np.ndarray) -> np.ndarray:
+        x = np.maximum(np.asarray(seconds, dtype=np.float64), HISTOGRAM_RANGE_S[0])
+        return np.clip((np.log(x / HISTOGRAM_RANGE_S[0]) / np.log(HISTOGRAM_RATIO)).astype(np.int64), 0, _BINS - 1)
+
+    def add(self, seconds: float) -> None:
+        """Count one duration, s."""
+        self.count += 1
+        self.total_s += seconds
+        if self._exact is not None:
+            self._exact.append(seconds)
+            if len(self._exact) > EXACT_SAMPLES:
+                self._histogram = np.bincount(self._bin(np.array(self._exact)), minlength=_BINS).astype(np.int64)
+                self._exact = None
+        else:
+            self._histogram[int(self._bin(seconds))] += 1
+
+    def percentile(self, q: float) -> float:
+        """The ``q``-th percentile, s: exact while every duration is kept, else the geometric middle of its bin."""
+        if self._exact is not None:
+            return float(np.percentile(self._exact, q)) if self._exact else 0.0
+        k = int(np.searchsorted(np.cumsum(self._histogram), q / 100.0 * self.count))
+        return float(HISTOGRAM_RANGE_S[0] * HISTOGRAM_RATIO ** (min(k, _BINS - 1) + 0.5))
 
 
 @dataclass(frozen=True)
@@ -58,13 +104,16 @@ class CallbackTimer:
     def __init__(self, *, trace_until_s: float | None = None) -> None:
         if trace_until_s is not None and not (math.isfinite(trace_until_s) and trace_until_s >= 0.0):
             raise UsageError("trace_until_s", f"must be a finite time of at least 0 s, got {trace_until_s!r}")
-        self.samples: dict[str, list[float]] = {}
+        self.samples: dict[str, Durations] = {}
         self.trace_until_s = trace_until_s
         self.calls: list[CallbackCall] = []
 
     def add(self, name: str, seconds: float) -> None:
         """Record one callback of system ``name``."""
-        self.samples.setdefault(name, []).append(seconds)
+        durations = self.samples.get(name)
+        if durations is None:
+            durations = self.samples[name] = Durations()
+        durations.add(seconds)
 
     def record(self, name: str, callback: str, time_s: float) -> None:
         """Trace one call of ``callback`` of system ``name`` at simulated time ``time_s`` (if within `trace_until_s`)."""
@@ -74,13 +123,12 @@ class CallbackTimer:
     def summary(self) -> dict[str, dict[str, float]]:
         """Per system: calls, mean and p95 duration (ms), total (s)."""
         out = {}
-        for name, values in sorted(self.samples.items()):
-            ms = np.array(values) * 1e3
+        for name, d in sorted(self.samples.items()):
             out[name] = {
-                "calls": int(len(ms)),
-                "mean_ms": round(float(ms.mean()), 4),
-                "p95_ms": round(float(np.percentile(ms, 95)), 4),
-                "total_s": round(float(ms.sum() / 1e3), 4),
+                "calls": d.count,
+                "mean_ms": round(d.total_s / d.count * 1e3, 4),
+                "p95_ms": round(d.percentile(95) * 1e3, 4),
+                "total_s": round(d.total_s, 4),
             }
         return out
 

@@ -94,3 +94,22 @@ def test_a_trace_limit_that_is_not_a_finite_time_is_refused(bad):
     with pytest.raises(UsageError) as info:
         CallbackTimer(trace_until_s=bad)
     assert info.value.flag == "trace_until_s" and repr(bad) in str(info.value)
+
+
+def test_durations_stay_exact_then_fold_into_a_bounded_histogram():
+    import numpy as np
+
+    from oc_drake.systems.profiling import EXACT_SAMPLES, Durations
+
+    rng = np.random.default_rng(3)
+    x = rng.lognormal(-8.0, 0.7, 3 * EXACT_SAMPLES)
+    d = Durations()
+    for v in x[:EXACT_SAMPLES]:
+        d.add(float(v))
+    assert d.percentile(95) == np.percentile(x[:EXACT_SAMPLES], 95)  # exact while kept
+    for v in x[EXACT_SAMPLES:]:
+        d.add(float(v))
+    assert d._exact is None and d._histogram.nbytes < 100_000  # a long run's memory does not grow with its calls
+    assert d.count == len(x) and d.total_s == pytest.approx(x.sum(), rel=1e-12)
+    for q in (50, 95, 99):
+        assert d.percentile(q) == pytest.approx(np.percentile(x, q), rel=0.005)
