@@ -309,6 +309,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--keep-runs", action="store_true", help="keep every episode's log.mcap and replay.html (default: its summary.json only)"
     )
     ev.add_argument(
+        "--keep-failed", action="store_true", help="keep the log.mcap and replay.html of every episode that fails (to see why)"
+    )
+    ev.add_argument(
         "--no-replanning",
         action="store_true",
         help="switch CF-Gen's online replanning off (the paper's R_succ; default on: R_succ*)",
@@ -685,6 +688,7 @@ def _eval(args: argparse.Namespace) -> int:
         max_time_s=args.max_time if args.max_time is not None else _EVAL_DEFAULT_S.get(args.task, DEFAULT_RUN_S),
         keep_runs=args.keep_runs,
         replanning=not args.no_replanning,
+        keep_failed=args.keep_failed,
     )
     resumed = (args.out / EVAL_FILE).exists()
     try:

@@ -50,7 +50,8 @@ DROP_SEPARATION_S = 1.0
 RSS_PERIOD_S = 5.0
 """How often `run_episode` samples the process's resident memory, wall-clock s."""
 RUN_FILES = ("log.mcap", "replay.html", "diagram.svg", "diagram.dot", "scene.yaml")
-"""What `run_episode` deletes from an episode's run folder unless ``keep_runs`` (``summary.json`` stays)."""
+"""What `run_episode` deletes from an episode's run folder unless ``keep_runs`` (or ``keep_failed`` for a failed
+episode); ``summary.json`` stays."""
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,7 @@ class EvalConfig:
         disturb: ``drop``, ``offset``, ``push`` or ``None``.
         max_time_s: simulated time per episode at most, s.
         keep_runs: keep every episode's log and replay (else only its ``summary.json``).
+        keep_failed: keep them for the episodes that failed.
         replanning: CF-Gen's online replanning on (the paper's R_succ*) or off (its R_succ).
     """
 
@@ -76,6 +78,7 @@ class EvalConfig:
     max_time_s: float = 900.0
     keep_runs: bool = False
     replanning: bool = True
+    keep_failed: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         """The fields, as JSON values."""
@@ -142,7 +145,7 @@ def run_episode(ep: Episode, config: EvalConfig, root: Path) -> dict[str, Any]:
         record.update(long_horizon_fields(summary, task, log, config.max_time_s))
     del log
     record.update(rss.fields())
-    if not config.keep_runs:
+    if not (config.keep_runs or (config.keep_failed and not record["success"])):
         for name in RUN_FILES:
             (out / name).unlink(missing_ok=True)
     return record

@@ -215,3 +215,14 @@ def test_a_folder_from_before_a_new_setting_resumes_with_its_default(tmp_path):
     del meta["config"]["replanning"]  # as an eval written before the switch existed
     (tmp_path / "eval.json").write_text(json.dumps(meta))
     assert evaluate(STAND, seeds=[0], episodes_per_seed=1, out_dir=tmp_path, progress=False).ran == 0
+
+
+def test_keep_failed_keeps_the_files_of_failed_episodes_only(tmp_path):
+    # A stand shorter than 20 s fails; the kinematic carry of a box succeeds.
+    evaluate(EvalConfig(task="stand", executor="kinematic", max_time_s=0.5, keep_failed=True), seeds=[0], episodes_per_seed=1,
+             out_dir=tmp_path / "stand", progress=False)  # fmt: skip
+    assert (tmp_path / "stand" / "runs" / "seed0" / "00000" / "replay.html").exists()
+    evaluate(EvalConfig(task="carry-box", executor="kinematic", keep_failed=True), seeds=[917], episodes_per_seed=1,
+             out_dir=tmp_path / "carry", progress=False)  # fmt: skip
+    run = tmp_path / "carry" / "runs" / "seed917" / "00000"
+    assert (run / "summary.json").exists() and not (run / "log.mcap").exists()
