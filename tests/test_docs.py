@@ -36,6 +36,7 @@ SHORT: dict[str, str] = {
     "oc-drake --version": "prints the version",
     "oc-drake plan --task carry-box --seed 3 --out DIR": "one plan, about 2 s with Drake's import",
     "oc-drake bench sampler --repeat 3": "about 2 s",
+    "oc-drake eval --task stand --executor kinematic --episodes 2 --seeds 0 --max-time 1 --out DIR": "two 1 s stands, about 8 s",
 }
 """Commands the test runs besides the ``--help`` ones, short enough for a fast test."""
 
@@ -64,6 +65,9 @@ NOT_RUN: dict[str, str] = {
     "oc-drake layout word --word OC [--scene S.yaml] [--out F.json]": SYNOPSIS,
     "oc-drake bench sampler [--json] [--repeat N]": SYNOPSIS,
     "oc-drake eval --task TASK --executor E --episodes N --seeds 0,1,2,3,4 --out DIR [--workers N] [--backend local|ray]": SYNOPSIS,
+    "oc-drake eval --task carry-box --executor assisted --episodes 20 --seeds 917 --workers 2 --out DIR": (
+        "20 physics episodes: 10 to 30 minutes here (results/carry-box_assisted holds its run)"
+    ),
     "oc-drake bench plan [--json] [--repeat N]": SYNOPSIS,
     "oc-drake bench loop [--json] [--repeat N]": SYNOPSIS,
     "python -m train references --skills carry-box,walk-to,... --count N --out DIR [--seed S] [--workers K]": SYNOPSIS,
