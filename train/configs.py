@@ -141,6 +141,9 @@ class AssistConfig:
         threshold: the metric value to pass (steps, a share in [0, 1], or reward per step).
         patience: iterations to wait after a decrease (or the start) before the next check.
         window: finished episodes averaged for ``episode_length`` and ``survival``.
+        spread: each world's assist is the scale times its own fixed fraction in [0, 1] (world ``w`` of all
+            ``W`` worlds, every rank's together, gets ``w / (W - 1)``), instead of the scale itself: some worlds
+            always learn without help, and the mean assist is half the scale.
     """
 
     enabled: bool = False
@@ -150,6 +153,7 @@ class AssistConfig:
     threshold: float = 400.0
     patience: int = 50
     window: int = 200
+    spread: bool = False
 
 
 @dataclass(frozen=True)

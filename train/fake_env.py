@@ -93,7 +93,9 @@ class FakeTrackingEnv:
     def step(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
         """Apply (N, 29) actions; (obs (N, 1229), rewards (N,), dones (N,) bool, extras)."""
         target = self._target(self.obs)
-        applied = actions + 0.5 * self.assist_scale * (target - actions)
+        scale = torch.as_tensor(self.assist_scale, dtype=actions.dtype, device=actions.device)
+        scale = scale[:, None] if scale.ndim == 1 else scale  # one per world, or one for all
+        applied = actions + 0.5 * scale * (target - actions)
         error = ((applied - target) ** 2).mean(dim=-1)
         rewards = torch.exp(-error / 0.25)
         frame = self._frame(applied)

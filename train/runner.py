@@ -193,8 +193,8 @@ class EnvAdapter:
             extras["time_outs"] = self._tensor(extras["time_outs"], "extras['time_outs']", None).bool()
         return self.observations(obs, extras), rewards, dones, extras
 
-    def set_assist_scale(self, scale: float) -> None:
-        """Hand the assist scale to the env (its ``set_assist_scale`` or its ``assist_scale`` attribute)."""
+    def set_assist_scale(self, scale: float | torch.Tensor) -> None:
+        """Hand the assist scale (one, or (N,) one per world) to the env (its ``set_assist_scale`` or ``assist_scale``)."""
         setter = getattr(self.env, "set_assist_scale", None)
         if callable(setter):
             setter(scale)
@@ -357,7 +357,7 @@ class Runner:
         self.env_steps = 0
         if resume is not None:
             self.load(resume)
-        self.env.set_assist_scale(self.assist.scale)
+        self._apply_assist()
         if self.dist.enabled:
             self.ppo.broadcast_parameters()
             if self.amp is not None:
@@ -492,7 +492,21 @@ class Runner:
             scale = torch.tensor([self.assist.scale], dtype=torch.float64, device=self.device)
             torch.distributed.broadcast(scale, src=0)
             self.assist.scale = float(scale.item())
-        self.env.set_assist_scale(self.assist.scale)
+        self._apply_assist()
+
+    def assist_fractions(self) -> torch.Tensor | None:
+        """(num_envs,) this rank's worlds' fixed shares of the assist scale with ``assist.spread``, else ``None``."""
+        if not self.cfg.assist.spread:
+            return None
+        n = self.env.num_envs
+        total = n * self.dist.world_size
+        index = torch.arange(n, dtype=torch.float64) + self.dist.rank * n
+        return index / max(total - 1, 1)
+
+    def _apply_assist(self) -> None:
+        """Hand the schedule's scale to the env: the same for every world, or spread over them (``assist.spread``)."""
+        fractions = self.assist_fractions()
+        self.env.set_assist_scale(self.assist.scale if fractions is None else fractions * self.assist.scale)
 
     def train(self) -> Path | None:
         """Run up to ``cfg.max_iterations``; the last checkpoint written (rank 0), else None."""

@@ -204,6 +204,25 @@ def test_assist_scale_reaches_the_env_and_the_metrics(tmp_path):
     assert envs[0].assist_scale == 0.0
 
 
+def test_a_spread_assist_gives_each_world_its_own_fixed_share(tmp_path):
+    envs: list[FakeTrackingEnv] = []
+
+    def factory(cfg, device, seed):
+        envs.append(FakeTrackingEnv(cfg.env.num_envs, device=device, seed=seed))
+        return envs[-1]
+
+    assist = AssistConfig(enabled=True, initial=0.8, step=0.4, metric="step_reward", threshold=0.0, patience=1, spread=True)
+    cfg = tiny(assist=assist)
+    runner = Runner(cfg, out_dir=tmp_path, env_factory=factory)
+    n = cfg.env.num_envs
+    shares = torch.as_tensor(envs[0].assist_scale)
+    torch.testing.assert_close(shares, 0.8 * torch.arange(n, dtype=torch.float64) / (n - 1))
+    assert shares[0] == 0.0 and shares[-1] == pytest.approx(0.8)  # one world never helped, one at the full scale
+    runner.train()
+    assert [row["assist_scale"] for row in rows(tmp_path)] == [0.4, 0.0]
+    assert torch.all(torch.as_tensor(envs[0].assist_scale) == 0.0)
+
+
 def test_env_adapter_finds_the_critic_observation_and_checks_shapes():
     n = 3
     policy, critic = torch.zeros(n, G1_LAYOUT.policy_size), torch.arange(float(n * G1_LAYOUT.critic_size))
