@@ -712,7 +712,7 @@ def _eval(args: argparse.Namespace) -> int:
         f"{args.task} ({args.executor}): success {100 * r['success_rate_mean']:.1f} % ± {100 * r['success_rate_std']:.1f} over "
         f"{len(r['seeds'])} seed(s) of {r['episodes']} episodes; final error "
         f"{'n/a' if error is None else f'{error:.3f} m'}; replans {r['replans_mean'] if r['replans_mean'] is not None else float('nan'):.2f}"
-        + (f" ({result.ran} run now, the rest resumed)" if resumed else "")
+        + (f" ({result.ran} run now, {len(result.records) - result.ran} from episodes.jsonl)" if resumed else "")
     )
     print(f"wrote {args.out}/: results.json, results.md, episodes.jsonl and plots")
     return 0

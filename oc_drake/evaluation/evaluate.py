@@ -172,16 +172,23 @@ def _run_local(todo: Sequence[Episode], config: EvalConfig, root: Path, workers:
             yield run_episode(ep, config, root)
         return
     # spawn: a fresh interpreter per worker (Drake's and ONNX Runtime's threads do not survive a fork).
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    finished = False
+    try:
         pending: set[Future[dict[str, Any]]] = {pool.submit(_worker_run, ep, config, str(root)) for ep in todo}
-        try:
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for f in done:
-                    yield f.result()
-        finally:
-            for f in pending:
-                f.cancel()
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for f in done:
+                yield f.result()
+        finished = True
+    finally:
+        if not finished:
+            # Interrupted (Ctrl-C, a lost worker) or abandoned: stop the episodes still running now rather than
+            # wait minutes for them; their episodes run again on resume. (No public call does this before 3.14.)
+            processes = getattr(pool, "_processes", None) or {}
+            for proc in list(processes.values()):
+                proc.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _run_ray(
