@@ -705,7 +705,7 @@ def _eval(args: argparse.Namespace) -> int:
         )
     except EvalInterrupted as e:
         print(str(e), file=sys.stderr)
-        return 130
+        return int(e.code)  # type: ignore[arg-type]
     r = result.results
     error = r["final_object_error_mean"] if r["final_object_error_mean"] is not None else r["goal_distance_mean"]
     print(

@@ -16,9 +16,12 @@ depend on the backend or on the number of workers.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -43,12 +46,12 @@ FORMAT_VERSION = 1
 class EvalInterrupted(SystemExit):
     """An eval stopped before every episode ran (SIGINT, SIGTERM, a worker lost); ``episodes.jsonl`` holds the rest.
 
-    A `SystemExit` with code 130: uncaught, it ends the process without a traceback; rerunning the
-    same command resumes the eval.
+    A `SystemExit` with code 143 after SIGTERM, else 130: uncaught, it ends the process without a
+    traceback; rerunning the same command resumes the eval.
     """
 
     def __init__(self, done: int, total: int, out_dir: Path, why: str) -> None:
-        super().__init__(130)
+        super().__init__(143 if why == "SIGTERM" else 130)
         self.done, self.total, self.out_dir, self.why = done, total, out_dir, why
 
     def __str__(self) -> str:
@@ -166,13 +169,52 @@ def _worker_run(ep: Episode, config: EvalConfig, root: str) -> dict[str, Any]:
     return run_episode(ep, config, Path(root))
 
 
+PARENT_POLL_S = 1.0
+"""How often a worker checks that the eval that started it still runs, s."""
+
+
+def _worker_init(parent: int) -> None:
+    """A worker ends itself when its eval's process is gone (killed): it would go on writing into the eval's folder."""
+
+    def watch() -> None:
+        while True:
+            time.sleep(PARENT_POLL_S)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="oc-drake-eval-parent-watch").start()
+
+
+class _TerminatedError(Exception):
+    """SIGTERM reached the eval's process."""
+
+
+@contextlib.contextmanager
+def _sigterm_raises() -> Iterator[None]:
+    """While the eval runs its episodes, SIGTERM raises `_TerminatedError` in the main thread (then the workers stop too)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise _TerminatedError
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def _run_local(todo: Sequence[Episode], config: EvalConfig, root: Path, workers: int) -> Iterator[dict[str, Any]]:
     if workers == 1:
         for ep in todo:
             yield run_episode(ep, config, root)
         return
     # spawn: a fresh interpreter per worker (Drake's and ONNX Runtime's threads do not survive a fork).
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    pool = ProcessPoolExecutor(
+        max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init, initargs=(os.getpid(),)
+    )
     finished = False
     try:
         pending: set[Future[dict[str, Any]]] = {pool.submit(_worker_run, ep, config, str(root)) for ep in todo}
@@ -268,7 +310,7 @@ def evaluate(
         _run_ray(todo, config, out_dir, workers, ray_address) if backend == "ray" else _run_local(todo, config, out_dir, workers)
     )
     why: str | None = None
-    with records_file.open("a") as f:
+    with records_file.open("a") as f, _sigterm_raises():
         try:
             for record in stream:
                 f.write(json.dumps(record) + "\n")
@@ -282,10 +324,12 @@ def evaluate(
                     on_record(record)
         except KeyboardInterrupt:
             why = "KeyboardInterrupt"
+        except _TerminatedError:
+            why = "SIGTERM"
         except BrokenProcessPool:
             why = "a worker process died"
-        except SystemExit as e:  # RunInterrupted from a serial run: SIGINT or SIGTERM
-            why = f"exit {e.code}"
+        except SystemExit as e:  # RunInterrupted from a serial run: SIGINT (130) or SIGTERM (143)
+            why = "SIGTERM" if e.code == 143 else "SIGINT"
     bar.close()
     if why is not None or len(done) < len(todo_all):
         raise EvalInterrupted(len(done), len(todo_all), out_dir, why or "episodes missing")

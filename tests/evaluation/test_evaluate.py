@@ -226,3 +226,30 @@ def test_keep_failed_keeps_the_files_of_failed_episodes_only(tmp_path):
              out_dir=tmp_path / "carry", progress=False)  # fmt: skip
     run = tmp_path / "carry" / "runs" / "seed917" / "00000"
     assert (run / "summary.json").exists() and not (run / "log.mcap").exists()
+
+
+@pytest.mark.parametrize(("signame", "code"), [("SIGINT", 130), ("SIGTERM", 143)])
+def test_a_signal_stops_an_eval_with_workers_and_leaves_no_worker_behind(tmp_path, signame, code):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "e"
+    argv = [sys.executable, "-m", "oc_drake.cli", "eval", "--task", "carry-box", "--executor", "kinematic",
+            "--episodes", "20", "--seeds", "1", "--workers", "2", "--out", str(out), "--no-progress"]  # fmt: skip
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 240
+    while not (out / EPISODES_FILE).exists() or not (out / EPISODES_FILE).read_text():
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.5)
+    proc.send_signal(getattr(signal, signame))
+    err = proc.communicate(timeout=60)[1]
+    assert proc.returncode == code
+    assert "eval interrupted" in err and "rerun the command to resume" in err
+    done = len((out / EPISODES_FILE).read_text().splitlines())
+    assert 1 <= done < 20
+    time.sleep(3)  # a worker left behind would go on writing records or run files
+    assert len((out / EPISODES_FILE).read_text().splitlines()) == done
+    ps = subprocess.run(["pgrep", "-s", str(proc.pid)], capture_output=True, text=True)
+    assert ps.stdout.strip() == "", f"workers left behind: {ps.stdout}"
