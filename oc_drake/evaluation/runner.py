@@ -20,6 +20,7 @@ digest), how it ran (executor, assist scale, disturbance) and what came of it:
   (`oc_drake.tasks.stages.stage_complete`); one entry for a locomotion task (its success).
 - ``assist_impulse_Ns``: the pelvis wrench's force impulse (assisted executor, or the policy's scaled assist).
 - ``cause``: for a failed episode, why (`failure_cause`); ``None`` for a success.
+- ``finite``: every logged robot, object and contact-flow value is finite (no NaN, no infinity).
 - ``sim_time_s``, ``wall_time_s``, ``gave_up``, ``error``.
 """
 
@@ -294,7 +295,9 @@ def outcome_record(
         stages = [bool(stage_complete(scene, s, final)) for s in task.stages]
         movable = [i for i, n in enumerate(log.objects.names) if scene.object(n).movable]
         drops = count_drops(np.asarray(log.objects.time), poses[:, movable, 2]) if movable else 0
+    arrays = (log.robot.base_position, log.robot.base_quaternion, log.robot.joint_positions, log.objects.poses, flow)
     record = {
+        "finite": bool(all(np.all(np.isfinite(np.asarray(a))) for a in arrays)),
         "success": bool(summary.get("success")),
         "success_without_replans": bool(summary.get("success")) and summary.get("replans") == 0,
         "final_object_error_m": summary.get("final_object_error_m"),
