@@ -237,7 +237,10 @@ def test_a_signal_stops_an_eval_with_workers_and_leaves_no_worker_behind(tmp_pat
     import time
 
     out = tmp_path / "e"
-    argv = [sys.executable, "-m", "oc_drake.cli", "eval", "--task", "carry-box", "--executor", "kinematic",
+    # A shell starts background jobs with SIGINT ignored, and Python keeps an ignored SIGINT ignored: the eval gets
+    # Python's own handler back first, as a terminal's foreground command has it (the CI may run in the background).
+    boot = "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); from oc_drake.cli import main; sys.exit(main())"
+    argv = [sys.executable, "-c", boot, "eval", "--task", "carry-box", "--executor", "kinematic",
             "--episodes", "20", "--seeds", "1", "--workers", "2", "--out", str(out), "--no-progress"]  # fmt: skip
     proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.monotonic() + 240
