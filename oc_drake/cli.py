@@ -672,11 +672,7 @@ def _eval(args: argparse.Namespace) -> int:
     from oc_drake.evaluation.evaluate import EVAL_FILE, EvalInterrupted, evaluate
     from oc_drake.evaluation.runner import EvalConfig
 
-    info = _lstat(args.out, "--out")
-    if info is None:
-        _check_creatable(args.out, "--out")
-    elif stat.S_ISLNK(info.st_mode):
-        raise UsageError("--out", f"{str(args.out)!r} is a symbolic link; give a real folder (links are not followed)")
+    check_out_dir(args.out)  # a new folder, or an eval's to resume (which holds none of a run's files at its top)
     if args.ray_address is not None and args.backend != "ray":
         raise UsageError("--ray-address", "goes with --backend ray")
     config = EvalConfig(

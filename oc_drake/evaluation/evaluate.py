@@ -35,6 +35,7 @@ from tqdm import tqdm
 from oc_drake.errors import UsageError
 from oc_drake.evaluation.protocol import Episode, check_task, episodes
 from oc_drake.evaluation.runner import EvalConfig, run_episode
+from oc_drake.runs import write_json
 
 BACKENDS = ("local", "ray")
 EVAL_FILE = "eval.json"
@@ -159,9 +160,7 @@ def _prepare(out_dir: Path, config: EvalConfig, seeds: Sequence[int], count: int
     elif out_dir.exists() and any(out_dir.iterdir()):
         raise UsageError("--out", f"{out_dir} is not empty and holds no eval (no {EVAL_FILE})")
     out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = eval_file.with_suffix(".tmp")
-    tmp.write_text(json.dumps(meta, indent=2) + "\n")
-    tmp.replace(eval_file)
+    write_json(eval_file, meta)
     return _read_records(out_dir / EPISODES_FILE)
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -13,6 +12,7 @@ import numpy as np
 from oc_drake.evaluation.metrics import PAPER, aggregate
 from oc_drake.evaluation.protocol import Episode
 from oc_drake.evaluation.runner import EvalConfig
+from oc_drake.runs import write_json
 
 PLOTS = ("success_per_seed.png", "error_per_seed.png", "error_histogram.png")
 """The plots `write_report` draws."""
@@ -53,7 +53,8 @@ def results_dict(
     }
 
 
-def _fmt(mean: float | None, std: float | None = None, *, scale: float = 1.0, digits: int = 3) -> str:
+def format_figure(mean: float | None, std: float | None = None, *, scale: float = 1.0, digits: int = 3) -> str:
+    """``mean`` (times ``scale``) to ``digits`` places, `` ± std`` when given; ``n/a`` for none."""
     if mean is None:
         return "n/a"
     text = f"{mean * scale:.{digits}f}"
@@ -81,34 +82,38 @@ def results_markdown(results: dict[str, Any]) -> str:
         "| figure | ours | paper |",
         "|---|---|---|",
         f"| success, {'R_succ* (replanning on)' if replanning else 'R_succ (replanning off)'} (%) "
-        f"| {_fmt(results['success_rate_mean'], results['success_rate_std'], scale=100, digits=1)} "
+        f"| {format_figure(results['success_rate_mean'], results['success_rate_std'], scale=100, digits=1)} "
         f"| {p('success_replanning' if replanning else 'success')} |",
         f"| success without a replan (%{'; a lower bound on R_succ' if replanning else ''}) | "
-        f"{_fmt(results['success_without_replans_rate_mean'], results['success_without_replans_rate_std'], scale=100, digits=1)} "
+        f"{format_figure(results['success_without_replans_rate_mean'], results['success_without_replans_rate_std'], scale=100, digits=1)} "
         f"| {p('success') if replanning else ''} |",
-        f"| final object error E_obj^T (m) | {_fmt(results['final_object_error_mean'], results['final_object_error_std'])} "
+        f"| final object error E_obj^T (m) | {format_figure(results['final_object_error_mean'], results['final_object_error_std'])} "
         f"| {p('final_object_error', 2)} |",
-        f"| replans per episode | {_fmt(results['replans_mean'], results['replans_std'], digits=2)} | {p('replans', 2)} |",
-        f"| torso tracking error (m) | {_fmt(results['torso_tracking_error_mean'], results['torso_tracking_error_std'])} | |",
-        f"| object tracking error (m) | {_fmt(results['object_tracking_error_mean'], results['object_tracking_error_std'])} | |",
-        f"| drops per episode | {_fmt(results['drops_mean'], results['drops_std'], digits=2)} | |",
-        f"| assist impulse per episode (N s) | {_fmt(results['assist_impulse_mean'], results['assist_impulse_std'], digits=0)} | |",
+        f"| replans per episode | {format_figure(results['replans_mean'], results['replans_std'], digits=2)} | {p('replans', 2)} |",
+        f"| torso tracking error (m) | {format_figure(results['torso_tracking_error_mean'], results['torso_tracking_error_std'])} | |",
+        f"| object tracking error (m) | {format_figure(results['object_tracking_error_mean'], results['object_tracking_error_std'])} | |",
+        f"| drops per episode | {format_figure(results['drops_mean'], results['drops_std'], digits=2)} | |",
+        f"| assist impulse per episode (N s) | {format_figure(results['assist_impulse_mean'], results['assist_impulse_std'], digits=0)} | |",
     ]
     if results.get("rounds_mean") is not None:
-        lines.append(f"| rounds (carries completed) | {_fmt(results['rounds_mean'], results['rounds_std'], digits=1)} | |")
+        lines.append(
+            f"| rounds (carries completed) | {format_figure(results['rounds_mean'], results['rounds_std'], digits=1)} | |"
+        )
     if results.get("rss_growth_mean") is not None:
         lines.append(
-            f"| resident memory growth once warm | {_fmt(results['rss_growth_mean'], results['rss_growth_std'], scale=100, digits=1)} % | |"
+            f"| resident memory growth once warm | {format_figure(results['rss_growth_mean'], results['rss_growth_std'], scale=100, digits=1)} % | |"
         )
     if results["goal_distance_mean"] is not None:
-        lines.append(f"| final goal distance (m) | {_fmt(results['goal_distance_mean'], results['goal_distance_std'])} | |")
+        lines.append(
+            f"| final goal distance (m) | {format_figure(results['goal_distance_mean'], results['goal_distance_std'])} | |"
+        )
     stages = results["stage_success_rate_mean"]
     if len(stages) > 1:
         paper_stages = paper.get("stages") or []
         lines += ["", "| stage | success (%) | paper |", "|---|---|---|"]
         for k, (m, s) in enumerate(zip(stages, results["stage_success_rate_std"], strict=True)):
             lines.append(
-                f"| {k + 1} | {_fmt(m, s, scale=100, digits=1)} | {paper_stages[k] if k < len(paper_stages) else 'n/a'} |"
+                f"| {k + 1} | {format_figure(m, s, scale=100, digits=1)} | {paper_stages[k] if k < len(paper_stages) else 'n/a'} |"
             )
     lines += ["", "Failure causes:", ""]
     causes = results["failure_causes"]
@@ -125,8 +130,8 @@ def results_markdown(results: dict[str, Any]) -> str:
     ]
     for row in results["per_seed"]:
         lines.append(
-            f"| {row['seed']} | {row['episodes']} | {_fmt(row['success_rate'], scale=100, digits=1)} "
-            f"| {_fmt(row['final_object_error'])} | {_fmt(row['replans'], digits=2)} |"
+            f"| {row['seed']} | {row['episodes']} | {format_figure(row['success_rate'], scale=100, digits=1)} "
+            f"| {format_figure(row['final_object_error'])} | {format_figure(row['replans'], digits=2)} |"
         )
     lines += ["", *(f"![{name}]({name})" for name in PLOTS), ""]
     return "\n".join(lines)
@@ -205,9 +210,7 @@ def write_report(
 ) -> dict[str, Any]:
     """Write ``results.json``, ``results.md`` and `PLOTS` into ``out_dir``; returns the results."""
     results = results_dict(config, seeds, count, records, eps, wall_time_s, command)
-    tmp = out_dir / "results.json.tmp"
-    tmp.write_text(json.dumps(results, indent=2) + "\n")
-    tmp.replace(out_dir / "results.json")
+    write_json(out_dir / "results.json", results)
     (out_dir / "results.md").write_text(results_markdown(results))
     write_plots(out_dir, results, records)
     return results

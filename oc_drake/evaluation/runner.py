@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from oc_drake.evaluation.protocol import LONG_TASKS, Episode, build
-from oc_drake.logs import RunLog
+from oc_drake.logs import RunLog, read_run_log
 from oc_drake.tasks.locomotion import LocomotionTask
 from oc_drake.timing import CONTROL_PERIOD_S
 
@@ -138,8 +138,6 @@ def run_episode(ep: Episode, config: EvalConfig, root: Path) -> dict[str, Any]:
         record.update(_crashed(e, time.perf_counter() - start))
         record.update(rss.fields())
         return record
-    from oc_drake.logs import read_run_log
-
     log = read_run_log(out / "log.mcap")  # once: a 40-minute run's log is 300 MB
     record.update(outcome_record(summary, scene, task, log, config.max_time_s))
     if ep.task in LONG_TASKS:
@@ -241,9 +239,7 @@ def long_horizon_fields(summary: dict[str, Any], task: Any, log: RunLog, duratio
         "rounds": len(errors) + (1 if complete else 0),
         "final_object_error_m": float(np.mean(errors)) if errors else None,
         "stage_success": [],
-        "cause": None
-        if survived
-        else ("gave up: fell" if "fell" in (summary.get("gave_up") or "") else failure_cause({"success": False}, summary)),
+        "cause": None if survived else failure_cause({"success": False}, summary, duration_s),
     }
 
 
