@@ -98,10 +98,18 @@ class ObjectGeometry:
 
     @staticmethod
     def from_pose(kind: str, pose: FloatArray, half_extents: FloatArray) -> ObjectGeometry:
-        """From a (7,) pose (position, quaternion)."""
-        return ObjectGeometry(
-            kind, np.asarray(pose[:3], dtype=float), quat_to_rotation(pose[3:]), np.asarray(half_extents, dtype=float)
-        )
+        """From a (7,) pose (position, quaternion).
+
+        A box or suitcase lying on another face (tipped over by a drop: its frame's z horizontal or
+        pointing down) is described in the frame of the same box whose z is its axis nearest world up,
+        the axes and half extents relabelled together (a box is the same box under that relabelling), so
+        `bottom`, `height` and the horizontal `axis` pair are the resting box's.
+        """
+        R = quat_to_rotation(pose[3:])
+        half = np.asarray(half_extents, dtype=float)
+        if kind != "ball":
+            R, half = upright_frame(R, half)
+        return ObjectGeometry(kind, np.asarray(pose[:3], dtype=float), R, half)
 
     @property
     def bottom(self) -> float:
@@ -117,6 +125,25 @@ class ObjectGeometry:
         """The object's horizontal axis ``i`` (0: x, 1: y) projected on the floor, unit (2,)."""
         a = self.rotation[:2, i]
         return a / np.linalg.norm(a)
+
+
+def upright_frame(rotation: FloatArray, half_extents: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """A box's frame relabelled so its z is the box axis nearest world up, and its half extents with it.
+
+    Returns ``rotation`` and ``half_extents`` unchanged when the frame's own z is that axis and points up.
+    Otherwise the axes turn cyclically (z := the upward axis, x and y the two after it; a right-handed
+    frame), and an axis that points down is flipped together with the new x.
+    """
+    R = np.asarray(rotation, dtype=float)
+    k = int(np.argmax(np.abs(R[2])))
+    if k == 2 and R[2, 2] > 0:
+        return R, half_extents
+    order = [(k + 1) % 3, (k + 2) % 3, k]
+    out = R[:, order].copy()
+    if out[2, 2] < 0:
+        out[:, 2] *= -1.0
+        out[:, 0] *= -1.0
+    return out, np.asarray(half_extents, dtype=float)[order]
 
 
 def heading(direction: FloatArray) -> float:

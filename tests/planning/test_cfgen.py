@@ -215,6 +215,26 @@ def _plan_scene(scene, goal):
     return CfGen(scene).plan(robot_state_from_scene(scene), object_states_from_scene(scene), goal)
 
 
+def test_a_box_tipped_onto_its_side_is_grasped_across_the_faces_it_rests_between():
+    # Seen in physics (carry-box eval seed 917, episode 7): a box put down tipped over onto its side; every
+    # replan took its frame's y, now vertical, for a horizontal axis and put one palm above the other.
+    scene = _box_scene([0.39, 0.2, 0.34], 0.17)
+    goal = Goal("carry-box", "box", np.array([-0.5, 1.2]))
+    objects = object_states_from_scene(scene)
+    poses = objects.poses.copy()
+    tipped = quat_multiply(yaw_quaternion(0.4), np.array([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0]))
+    poses[0] = [1.0, 0.0, 0.1, *tipped]  # on a 0.39 x 0.34 face, 0.2 high
+    ref = CfGen(scene).replan(robot_state_from_scene(scene), ObjectStates(objects.names, poses, objects.velocities), goal)
+    kc = dict(_phase_runs(ref))["crouch_grasp"][-1]
+    palms = _palms(ref, kc)
+    assert abs(palms[0, 2] - palms[1, 2]) < 0.02  # side by side, not one above the other
+    local = (palms - poses[0, :3]) @ quat_to_rotation(poses[0, 3:])
+    half = np.array(scene.object("box").half_extents)
+    assert np.all(np.abs(local) <= half + g1.HAND_SPHERE_RADIUS + 0.01)
+    np.testing.assert_allclose(ref.object_poses[-1, 0, :2], goal.position, atol=1e-6)
+    assert ref.object_poses[-1, 0, 2] == pytest.approx(0.1, abs=1e-6)  # put down on the same face
+
+
 def test_unreachable_goals_raise_planning_error():
     high = _box_scene(
         [0.3, 0.3, 0.3],
