@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from oc_drake.evaluation.protocol import LONG_TASKS, Episode, build
 from oc_drake.logs import RunLog, read_run_log
@@ -120,7 +121,10 @@ def run_episode(ep: Episode, config: EvalConfig, root: Path) -> dict[str, Any]:
     }
     rss = _RssSampler()
     try:
-        with rss:
+        # One BLAS and one OpenMP thread (numpy's OpenBLAS, Drake's libgomp): a sum split over threads rounds
+        # differently, so without this an episode's last bits depend on the process it runs in (a Ray worker
+        # starts with OMP_NUM_THREADS=1, this process with one thread per core). A single robot gains nothing from more.
+        with rss, threadpool_limits(limits=1):
             summary = run_task(
                 scene,
                 task,
