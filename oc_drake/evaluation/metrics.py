@@ -104,6 +104,7 @@ def aggregate(records: Sequence[dict[str, Any]], seeds: Sequence[int]) -> dict[s
     out["stage_success_rate_mean"] = [m for m, _ in stage_rates]
     out["stage_success_rate_std"] = [s for _, s in stage_rates]
     out["nonfinite_episodes"] = sum(1 for r in records if r.get("finite") is False)
+    out["successes_with_tipped_objects"] = sum(1 for r in records if r["success"] and (r.get("tipped_objects") or 0) > 0)
     out["failure_causes"] = dict(Counter(r["cause"] for r in records if not r["success"]).most_common())
     out["per_seed"] = per_seed
     return out

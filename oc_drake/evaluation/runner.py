@@ -15,7 +15,8 @@ digest), how it ran (executor, assist scale, disturbance) and what came of it:
   objects from the plan's prediction (m-equivalent, yaw weighted; `oc_drake.monitor.object_deviation`).
 - ``replans``, ``failed_plans``; ``drops``: the times an object fell (its centre moving down faster
   than `DROP_SPEED_M_S`, events at least `DROP_SEPARATION_S` apart: a placed object is lowered far
-  slower); ``disturbances``: how many the eval injected.
+  slower); ``tipped_objects``: the boxes and suitcases that end on another face (`count_tipped`; a box
+  resting on its side at its target completes its stage); ``disturbances``: how many the eval injected.
 - ``stage_success``: for each stage, whether its object is at its target at the end
   (`oc_drake.tasks.stages.stage_complete`); one entry for a locomotion task (its success).
 - ``assist_impulse_Ns``: the pelvis wrench's force impulse (assisted executor, or the policy's scaled assist).
@@ -264,6 +265,7 @@ def _crashed(e: Exception, wall: float) -> dict[str, Any]:
         "replans": None,
         "failed_plans": None,
         "drops": None,
+        "tipped_objects": None,
         "disturbances": 0,
         "stage_success": [],
         "assist_impulse_Ns": None,
@@ -288,13 +290,14 @@ def outcome_record(
     obj_err = float(np.mean(deviation)) if len(deviation) and not isinstance(task, LocomotionTask) else None
     if isinstance(task, LocomotionTask):
         stages = [bool(summary.get("success"))]
-        drops = 0
+        drops = tipped = 0
     else:
         poses = np.asarray(log.objects.poses)
         final = ObjectStates(tuple(log.objects.names), poses[-1].copy(), np.zeros((len(log.objects.names), 6)))
         stages = [bool(stage_complete(scene, s, final)) for s in task.stages]
         movable = [i for i, n in enumerate(log.objects.names) if scene.object(n).movable]
         drops = count_drops(np.asarray(log.objects.time), poses[:, movable, 2]) if movable else 0
+        tipped = count_tipped(poses[-1], [scene.object(n).kind for n in log.objects.names], movable)
     arrays = (log.robot.base_position, log.robot.base_quaternion, log.robot.joint_positions, log.objects.poses, flow)
     record = {
         "finite": bool(all(np.all(np.isfinite(np.asarray(a))) for a in arrays)),
@@ -307,6 +310,7 @@ def outcome_record(
         "replans": summary.get("replans"),
         "failed_plans": summary.get("failed_plans"),
         "drops": drops,
+        "tipped_objects": tipped,
         "disturbances": len(summary.get("disturbances", [])) + len(summary.get("pushes", [])),
         "stage_success": stages,
         "assist_impulse_Ns": summary.get("assist_impulse_Ns"),
@@ -317,6 +321,20 @@ def outcome_record(
     }
     record["cause"] = failure_cause(record, summary, max_time_s)
     return record
+
+
+def count_tipped(poses: np.ndarray, kinds: list[str], movable: list[int]) -> int:
+    """How many of the ``movable`` boxes and suitcases of ``poses`` (M, 7) lie on another face.
+
+    Their frame's z more than 45 degrees from up (`oc_drake.tasks.stages.stage_complete` counts a box resting on any face).
+    """
+    from oc_drake.spatial import quat_to_rotation
+
+    return sum(
+        1
+        for i in movable
+        if kinds[i] in ("box", "suitcase") and float(quat_to_rotation(poses[i, 3:7])[2, 2]) < math.cos(math.pi / 4)
+    )
 
 
 def count_drops(time_s: np.ndarray, heights: np.ndarray) -> int:

@@ -6,7 +6,8 @@ The planner on top of it, `oc_drake.planning.task_planner.TaskPlanner`, needs Dr
 Completion is defined here, in one place, and in ``docs/tasks.md``:
 
 - carry-box, relocate-ball: the object's centre within the target's radius in x, y, resting on
-  its support (its bottom within 3 cm of the support's top, the floor's being 0), and, when the
+  its support (its lowest point within 3 cm of the support's top, the floor's being 0: a box may
+  rest on any face, `lowest_point`), and, when the
   target has a yaw, its heading within 15 degrees of it (a box's heading modulo 90 degrees).
 - push-suitcase, slide-box, kick-ball: the object's centre within the target's radius in x, y.
 
@@ -122,6 +123,18 @@ def support_top(scene: SceneSpec, stage: Stage, objects: ObjectStates) -> float:
     return z + float(spec.half_extents[2])
 
 
+def lowest_point(pose: np.ndarray, half_extents: tuple[float, ...] | np.ndarray, kind: str) -> float:
+    """Height of an object's lowest point, m: a ball's centre less its radius, a box's lowest corner.
+
+    A box resting on any of its faces (an upright one: its centre less its half height; one tipped onto
+    its side: less the half extent that now stands vertical).
+    """
+    half = np.asarray(half_extents, dtype=np.float64)
+    if kind == "ball":
+        return float(pose[2]) - float(half[0])
+    return float(pose[2]) - float(np.abs(quat_to_rotation(pose[3:7])[2]) @ half)
+
+
 def stage_complete(scene: SceneSpec, stage: Stage, objects: ObjectStates) -> bool:
     """Whether ``stage``'s object is at its target now (see the module docstring)."""
     pose = objects.pose(stage.object)
@@ -129,8 +142,7 @@ def stage_complete(scene: SceneSpec, stage: Stage, objects: ObjectStates) -> boo
         return False
     if stage.skill in ("carry-box", "relocate-ball"):
         spec = scene.object(stage.object)
-        bottom = float(pose[2]) - float(spec.half_extents[2])
-        if abs(bottom - support_top(scene, stage, objects)) > REST_TOLERANCE_M:
+        if abs(lowest_point(pose, spec.half_extents, spec.kind) - support_top(scene, stage, objects)) > REST_TOLERANCE_M:
             return False
         if stage.target.yaw is not None:
             yaw = float(yaw_of_quat(pose[3:]))

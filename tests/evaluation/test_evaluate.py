@@ -79,6 +79,7 @@ def test_a_four_episode_eval_writes_every_output(serial):
     md = (out / "results.md").read_text()
     assert "98.7" in md or "99.7" in md  # the paper's carry-box figures beside ours
     assert all(r["finite"] for r in serial.records) and results["nonfinite_episodes"] == 0
+    assert all(r["tipped_objects"] == 0 for r in serial.records) and results["successes_with_tipped_objects"] == 0
     # The kinematic executor carries the box in its hands exactly as planned.
     assert results["success_rate_mean"] == 1.0
     assert results["final_object_error_mean"] < 0.05

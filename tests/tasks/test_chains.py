@@ -109,3 +109,26 @@ def test_replanning_the_current_stage_from_a_displaced_object_reaches_it():
     np.testing.assert_allclose(new.pelvis_position[0], robot.base_position, atol=1e-9)
     assert np.all(new.stage == 1)
     assert planner.success(_with_pose(moved, "small_box", new.object_poses[-1, new.object_names.index("small_box")]))
+
+
+def test_a_box_resting_on_its_side_at_its_target_is_placed_and_one_held_above_it_is_not():
+    """Seen in physics (carry-box eval seed 917, episode 3): a box put down on its side 9 cm from its target
+    counted as not resting (its centre less its upright half height is 10 cm up), so the robot picked it up
+    and put it down again, on its side, until the time limit."""
+    from oc_drake.models.scene import scene_from_dict
+    from oc_drake.spatial import quat_multiply, yaw_quaternion
+    from oc_drake.tasks.stages import lowest_point
+    from oc_drake.tasks.task import Stage, Target
+
+    size = [0.44, 0.5, 0.3]
+    scene = scene_from_dict({"objects": [{"name": "box", "kind": "box", "size": size, "pose": {"position": [1.0, 0.0, 0.15]}}]})
+    stage = Stage(object="box", skill="carry-box", target=Target(type="pose", position_xy=(2.0, 1.0), radius=0.1))
+    objects = object_states_from_scene(scene)
+    on_side = quat_multiply(yaw_quaternion(0.7), np.array([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0]))
+    for z, expected in ((0.25, True), (0.27, True), (0.35, False)):  # resting (the 0.5 m side vertical); 2 cm up; 10 cm up
+        pose = np.array([2.05, 1.03, z, *on_side])
+        assert lowest_point(pose, np.array(size) / 2, "box") == pytest.approx(z - 0.25, abs=1e-9)
+        assert stage_complete(scene, stage, _with_pose(objects, "box", pose)) is expected, z
+    upright = np.array([2.05, 1.03, 0.15, *yaw_quaternion(0.3)])
+    assert stage_complete(scene, stage, _with_pose(objects, "box", upright))
+    assert not stage_complete(scene, stage, _with_pose(objects, "box", upright + np.array([0.2, 0, 0, 0, 0, 0, 0])))
