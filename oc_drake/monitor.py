@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from oc_drake.reference import Reference
-from oc_drake.spatial import rotation_angle, wrap_angle, yaw_of_quat
+from oc_drake.spatial import relative_yaw, rotation_angle
 
 FloatArray = NDArray[np.float64]
 
@@ -88,14 +88,16 @@ class MonitorConfig:
 def object_deviation(observed: ArrayLike, predicted: ArrayLike, yaw_weight: float) -> FloatArray:
     """The paper's ``d(x_obs, x_pred)``: position error plus weighted yaw error.
 
-    ``d = ||p_obs - p_pred|| + yaw_weight * |wrap(yaw_obs - yaw_pred)|``, yaw being the heading
-    of the object's x axis projected on the floor (`oc_drake.spatial.yaw_of_quat`).
+    ``d = ||p_obs - p_pred|| + yaw_weight * |yaw error|``, the yaw error being how far the observed
+    orientation is turned about world z from the predicted one (`oc_drake.spatial.relative_yaw`, the
+    twist of ``q_obs * conj(q_pred)``): for two upright objects the difference of their headings. Not
+    the difference of the x axes' headings: for a box tipped onto its side, its x axis may point
+    straight up and its heading is noise (a box lying still on its side read as turning and every
+    phase end replanned: 211 replans in one carry-box eval episode, seed 917 episode 10).
 
-    The yaw term is the plain heading difference: for a box symmetric under 90 degree turns
-    a box turned by 90 degrees counts as a 90 degree error, although it looks the same. Roll
-    and pitch are not compared (a tipped box shows through its position, and the heading of
-    an x axis pointing straight up is ill-defined). Quaternions need not be normalised: the
-    yaw of ``s * q`` is the yaw of ``q``.
+    For a box symmetric under 90 degree turns a box turned by 90 degrees counts as a 90 degree
+    error, although it looks the same. Roll and pitch are not compared (a tipped box shows through
+    its position). Quaternions need not be normalised.
 
     Args:
         observed: (..., 7) observed poses: position (m) then quaternion (w, x, y, z).
@@ -110,9 +112,7 @@ def object_deviation(observed: ArrayLike, predicted: ArrayLike, yaw_weight: floa
     if obs.shape[-1:] != (7,) or pred.shape[-1:] != (7,):
         raise ValueError(f"observed, predicted: expected (..., 7) poses, got {obs.shape} and {pred.shape}")
     position_error = np.linalg.norm(obs[..., :3] - pred[..., :3], axis=-1)
-    yaw_obs = yaw_of_quat(obs[..., 3:])
-    yaw_pred = yaw_of_quat(pred[..., 3:])
-    return np.asarray(position_error + yaw_weight * np.abs(wrap_angle(yaw_obs - yaw_pred)), dtype=np.float64)
+    return np.asarray(position_error + yaw_weight * np.abs(relative_yaw(obs[..., 3:], pred[..., 3:])), dtype=np.float64)
 
 
 def first_watched_frame(reference: Reference) -> int | None:

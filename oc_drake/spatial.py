@@ -269,6 +269,51 @@ def yaw_of_quat(q: ArrayLike) -> FloatArray:
     return yaw_of_rotation(quat_to_rotation(q))
 
 
+def upright_frame(rotation: ArrayLike, half_extents: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """A box's frame relabelled so its z is the box axis nearest world up, and its half extents with it.
+
+    Returns ``rotation`` and ``half_extents`` unchanged (the same arrays) when the frame's own z is that axis
+    and points up. Otherwise the axes turn cyclically (z := the upward axis, x and y the two after it; a
+    right-handed frame), and an axis that points down is flipped together with the new x. A box is the same
+    box under this relabelling: the planner sees a box tipped onto its side as it rests.
+    """
+    R = np.asarray(rotation, dtype=np.float64)
+    k = int(np.argmax(np.abs(R[2])))
+    if k == 2 and R[2, 2] > 0:
+        return R, np.asarray(half_extents, dtype=np.float64)
+    order = [(k + 1) % 3, (k + 2) % 3, k]
+    out = R[:, order].copy()
+    if out[2, 2] < 0:
+        out[:, 2] *= -1.0
+        out[:, 0] *= -1.0
+    return out, np.asarray(half_extents, dtype=np.float64)[order]
+
+
+def twist_angle(q: ArrayLike) -> FloatArray:
+    """(..., 4) quaternions (w, x, y, z) to the angle of their twist about world z, rad, in [-pi, pi).
+
+    The swing-twist decomposition ``q = swing * twist``, ``twist`` a turn about z: ``2 atan2(z, w)``. For a
+    turn about z alone it is `yaw_of_quat`; unlike the heading of the x axis it stays defined and steady
+    for an object tipped onto any face (an x axis pointing straight up has no heading). ``q`` and ``-q``
+    give the same angle; ``q`` need not be normalised.
+    """
+    q = np.asarray(q, dtype=np.float64)
+    return wrap_angle(2.0 * np.arctan2(q[..., 3], q[..., 0]))
+
+
+def relative_yaw(q_a: ArrayLike, q_b: ArrayLike) -> FloatArray:
+    """(...,) `twist_angle` of ``q_a * conj(q_b)``: how far orientation ``a`` is turned about world z from ``b``, rad.
+
+    For two upright objects it is the difference of their yaws (wrapped); a tilt between them (a box
+    swinging in the hands, or lying on its side in both) adds no turn.
+    """
+    a = np.asarray(q_a, dtype=np.float64)
+    b = np.asarray(q_b, dtype=np.float64)
+    w = a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2] + a[..., 3] * b[..., 3]
+    z = -a[..., 0] * b[..., 3] - a[..., 1] * b[..., 2] + a[..., 2] * b[..., 1] + a[..., 3] * b[..., 0]
+    return wrap_angle(2.0 * np.arctan2(z, w))
+
+
 def slerp(q0: ArrayLike, q1: ArrayLike, alpha: ArrayLike) -> FloatArray:
     """Spherical linear interpolation of unit quaternions (w, x, y, z), shortest path.
 

@@ -78,10 +78,43 @@ def test_pure_yaw_is_weighted_and_wraps_at_pi():
     assert object_deviation(neg, _pose(p, 0.7), 1.0) == pytest.approx(0.0, abs=1e-12)
 
 
-def test_roll_and_pitch_do_not_count():
+def test_a_tilt_does_not_count_and_a_box_on_its_side_reads_steady():
+    from oc_drake.spatial import axis_angle_to_rotation, quat_to_rotation, yaw_of_quat
+
     p = [0.5, 0.0, 0.4]
-    tipped = np.concatenate([p, rotation_to_quat(rpy_to_rotation([0.4, -0.3, 0.2]))])
-    assert object_deviation(tipped, _pose(p, 0.2), 1.0) == pytest.approx(0.0, abs=1e-12)
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        # A tilt about any horizontal axis, by up to 80 degrees, of a box at any heading: no yaw error.
+        heading = rng.uniform(-np.pi, np.pi)
+        axis = np.array([*rng.normal(size=2), 0.0])
+        tilt = axis_angle_to_rotation(axis / np.linalg.norm(axis), rng.uniform(-1.4, 1.4))
+        tilted = np.concatenate([p, rotation_to_quat(tilt @ quat_to_rotation(yaw_quaternion(heading)))])
+        assert object_deviation(tilted, _pose(p, heading), 1.0) == pytest.approx(0.0, abs=1e-12)
+    # Roll and pitch together (rpy 0.4, -0.3) turn the box about z a little: second order, 0.06 rad here.
+    rolled = np.concatenate([p, rotation_to_quat(rpy_to_rotation([0.4, -0.3, 0.2]))])
+    assert 0.0 < float(object_deviation(rolled, _pose(p, 0.2), 1.0)) < 0.07
+    # A box lying on its side with its x axis straight up, wobbling by a milliradian against the pose it was
+    # planned from (carry-box eval seed 917 episode 10): the heading of its x axis swings by radians, the
+    # deviation stays at the wobble.
+    side = rotation_to_quat(axis_angle_to_rotation(np.array([0.0, 1.0, 0.0]), -np.pi / 2))
+    planned = np.concatenate([p, side])
+    for a in rng.normal(size=(20, 3)):
+        wobble = rotation_to_quat(axis_angle_to_rotation(a / np.linalg.norm(a), 1e-3) @ quat_to_rotation(side))
+        assert float(object_deviation(np.concatenate([p, wobble]), planned, 1.0)) < 2e-3
+    wobbles = [
+        rotation_to_quat(axis_angle_to_rotation(a / np.linalg.norm(a), 1e-3) @ quat_to_rotation(side))
+        for a in rng.normal(size=(20, 3))
+    ]
+    assert np.ptp(yaw_of_quat(np.array(wobbles))) > 1.0  # what the old definition read
+
+
+def _turn_about_z(q_obs: np.ndarray, q_pred: np.ndarray) -> float:
+    """Independently: the angle of the rotation R_obs R_pred^T's twist about z (swing-twist, by matrices)."""
+    from oc_drake.spatial import quat_to_rotation
+
+    R = quat_to_rotation(q_obs) @ quat_to_rotation(q_pred).T
+    # The twist angle t minimises the swing: the turn about z whose rotation is nearest R, maximising trace(Rz(t)^T R).
+    return float(np.arctan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1]))
 
 
 def test_deviation_is_batched_and_broadcasts():
@@ -95,9 +128,8 @@ def test_deviation_is_batched_and_broadcasts():
     for i in range(4):
         for j in range(3):
             assert d[i, j] == pytest.approx(float(object_deviation(obs[i, j], pred[i, j], 0.25)), abs=1e-12)
-            # the scalar against an independent computation
-            yaw = lambda q: np.arctan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))  # noqa: E731
-            dyaw = np.angle(np.exp(1j * (yaw(obs[i, j, 3:]) - yaw(pred[i, j, 3:]))))
+            # the scalar against an independent computation of the turn about z between the two orientations
+            dyaw = _turn_about_z(obs[i, j, 3:], pred[i, j, 3:])
             expected = np.linalg.norm(obs[i, j, :3] - pred[i, j, :3]) + 0.25 * abs(dyaw)
             assert d[i, j] == pytest.approx(expected, abs=1e-9)
     np.testing.assert_allclose(object_deviation(obs, pred[0], 0.25), [object_deviation(o, pred[0], 0.25) for o in obs])

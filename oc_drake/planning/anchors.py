@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from oc_drake.errors import PlanningError
 from oc_drake.models import g1
-from oc_drake.spatial import quat_to_rotation
+from oc_drake.spatial import quat_to_rotation, upright_frame
 
 FloatArray = NDArray[np.float64]
 
@@ -125,25 +125,6 @@ class ObjectGeometry:
         """The object's horizontal axis ``i`` (0: x, 1: y) projected on the floor, unit (2,)."""
         a = self.rotation[:2, i]
         return a / np.linalg.norm(a)
-
-
-def upright_frame(rotation: FloatArray, half_extents: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """A box's frame relabelled so its z is the box axis nearest world up, and its half extents with it.
-
-    Returns ``rotation`` and ``half_extents`` unchanged when the frame's own z is that axis and points up.
-    Otherwise the axes turn cyclically (z := the upward axis, x and y the two after it; a right-handed
-    frame), and an axis that points down is flipped together with the new x.
-    """
-    R = np.asarray(rotation, dtype=float)
-    k = int(np.argmax(np.abs(R[2])))
-    if k == 2 and R[2, 2] > 0:
-        return R, half_extents
-    order = [(k + 1) % 3, (k + 2) % 3, k]
-    out = R[:, order].copy()
-    if out[2, 2] < 0:
-        out[:, 2] *= -1.0
-        out[:, 0] *= -1.0
-    return out, np.asarray(half_extents, dtype=float)[order]
 
 
 def heading(direction: FloatArray) -> float:

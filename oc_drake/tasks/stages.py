@@ -33,7 +33,7 @@ from oc_drake.models.scene import SceneSpec
 from oc_drake.planning.goals import Goal
 from oc_drake.planning.landing import balancing, landing_pose
 from oc_drake.reference import Reference
-from oc_drake.spatial import quat_to_rotation, rotation_angle, yaw_of_quat
+from oc_drake.spatial import quat_to_rotation, rotation_angle, twist_angle
 from oc_drake.state import ObjectStates, RobotState
 from oc_drake.tasks.task import Stage, Target, Task
 
@@ -145,7 +145,7 @@ def stage_complete(scene: SceneSpec, stage: Stage, objects: ObjectStates) -> boo
         if abs(lowest_point(pose, spec.half_extents, spec.kind) - support_top(scene, stage, objects)) > REST_TOLERANCE_M:
             return False
         if stage.target.yaw is not None:
-            yaw = float(yaw_of_quat(pose[3:]))
+            yaw = float(twist_angle(pose[3:]))
             period = math.pi / 2 if spec.kind == "box" else 2 * math.pi
             error = (yaw - stage.target.yaw + period / 2) % period - period / 2
             if abs(error) > YAW_TOLERANCE_RAD:

@@ -1,11 +1,11 @@
-"""`ObjectGeometry` of a box resting on any of its faces (`anchors.upright_frame`)."""
+"""`ObjectGeometry` of a box resting on any of its faces (`spatial.upright_frame`)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from oc_drake.planning.anchors import ObjectGeometry, upright_frame
-from oc_drake.spatial import axis_angle_to_rotation, quat_to_rotation, rotation_to_quat
+from oc_drake.planning.anchors import ObjectGeometry
+from oc_drake.spatial import axis_angle_to_rotation, quat_to_rotation, rotation_to_quat, upright_frame
 
 
 def _corners(R: np.ndarray, half: np.ndarray) -> np.ndarray:
