@@ -2,7 +2,8 @@
 
 The folder holds:
 
-- ``eval.json``: the eval's `EvalConfig`, seeds and episode count (a resumed eval must match them);
+- ``eval.json``: the eval's `EvalConfig`, seeds and episode count (a resumed eval must match them),
+  the command and the code (`code_version`: package version, git commit, whether the tree was dirty);
 - ``episodes.jsonl``: one record per finished episode (`oc_drake.evaluation.runner`), appended as
   each finishes, in the order they finish. An interrupted eval resumes from it: the episodes it
   holds (same seed, index and digest) are not run again;
@@ -21,6 +22,7 @@ import json
 import multiprocessing
 import os
 import signal
+import subprocess
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -140,9 +142,45 @@ def _read_records(path: Path) -> list[dict[str, Any]]:
     return records
 
 
-def _prepare(out_dir: Path, config: EvalConfig, seeds: Sequence[int], count: int, command: str | None) -> list[dict[str, Any]]:
-    """Make or reopen the eval's folder; the records it already holds for this eval."""
-    meta = {"format": FORMAT_VERSION, "config": config.to_dict(), "seeds": list(seeds), "episodes": count, "command": command}
+def code_version() -> dict[str, Any]:
+    """The code an eval runs: the package's version and, from a git checkout, its commit and whether tracked files differ.
+
+    ``commit`` and ``dirty`` are ``None`` outside a checkout (an installed wheel) or without git.
+    """
+    from oc_drake import __version__
+
+    root = Path(__file__).resolve().parents[2]
+    out: dict[str, Any] = {"oc_drake": __version__, "commit": None, "dirty": None}
+    git = ["git", "-C", str(root)]
+    try:
+        commit = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True)
+        status = subprocess.run(
+            [*git, "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True, timeout=30, check=True
+        )
+    except (OSError, subprocess.SubprocessError):
+        return out
+    out["commit"] = commit.stdout.strip() or None
+    out["dirty"] = bool(status.stdout.strip())
+    return out
+
+
+def _prepare(
+    out_dir: Path, config: EvalConfig, seeds: Sequence[int], count: int, command: str | None
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Make or reopen the eval's folder: the records it already holds for this eval, and the code that ran them.
+
+    ``eval.json`` keeps the code the eval began with (``code``) and, when a resume ran other code, each
+    other version (``resumed_with``): its records then mix them.
+    """
+    code = code_version()
+    meta: dict[str, Any] = {
+        "format": FORMAT_VERSION,
+        "config": config.to_dict(),
+        "seeds": list(seeds),
+        "episodes": count,
+        "command": command,
+        "code": code,
+    }
     eval_file = out_dir / EVAL_FILE
     if out_dir.exists() and not out_dir.is_dir():
         raise UsageError("--out", f"{out_dir} is a file, not a folder")
@@ -157,11 +195,18 @@ def _prepare(out_dir: Path, config: EvalConfig, seeds: Sequence[int], count: int
             same = False
         if not same:
             raise UsageError("--out", f"{out_dir} holds an eval with other settings ({old.get('config')}); give a new folder")
+        if "code" in old:
+            meta["code"] = old["code"]
+            others = list(old.get("resumed_with", []))
+            if code != old["code"] and code not in others:
+                others.append(code)
+            if others:
+                meta["resumed_with"] = others
     elif out_dir.exists() and any(out_dir.iterdir()):
         raise UsageError("--out", f"{out_dir} is not empty and holds no eval (no {EVAL_FILE})")
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json(eval_file, meta)
-    return _read_records(out_dir / EPISODES_FILE)
+    return _read_records(out_dir / EPISODES_FILE), meta
 
 
 def _worker_run(ep: Episode, config: EvalConfig, root: str) -> dict[str, Any]:
@@ -287,7 +332,7 @@ def evaluate(
     todo_all = episodes(config.task, list(seeds), episodes_per_seed)
     wanted = {ep.key: ep for ep in todo_all}
     records_file = out_dir / EPISODES_FILE
-    old = _prepare(out_dir, config, seeds, episodes_per_seed, command)
+    old, meta = _prepare(out_dir, config, seeds, episodes_per_seed, command)
     done: dict[tuple[int, int], dict[str, Any]] = {}
     for r in old:
         key = (r["seed"], r["index"])
@@ -342,5 +387,7 @@ def evaluate(
         todo_all,
         wall_time_s=time.perf_counter() - start,
         command=command,
+        code=meta["code"],
+        resumed_with=meta.get("resumed_with"),
     )
     return EvalResult(results, records, out_dir, ran)

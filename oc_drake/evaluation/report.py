@@ -31,8 +31,10 @@ def results_dict(
     eps: Sequence[Episode],
     wall_time_s: float,
     command: str | None = None,
+    code: dict[str, Any] | None = None,
+    resumed_with: list[dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
-    """The ``results.json`` object: the eval's settings, `aggregate`'s figures, the paper's for the task."""
+    """The ``results.json`` object: the eval's settings, `aggregate`'s figures, the paper's for the task, the code."""
     figures = aggregate(records, seeds)
     return {
         "task": config.task,
@@ -48,6 +50,8 @@ def results_dict(
         **figures,
         "paper": PAPER.get((config.task, config.disturb)),
         "command": command,
+        "code": code,
+        **({"resumed_with": resumed_with} if resumed_with else {}),
         "wall_time_s": wall_time_s,
         "episode_wall_time_s": float(sum(r["wall_time_s"] or 0.0 for r in records)),
     }
@@ -207,9 +211,11 @@ def write_report(
     *,
     wall_time_s: float,
     command: str | None = None,
+    code: dict[str, Any] | None = None,
+    resumed_with: list[dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """Write ``results.json``, ``results.md`` and `PLOTS` into ``out_dir``; returns the results."""
-    results = results_dict(config, seeds, count, records, eps, wall_time_s, command)
+    results = results_dict(config, seeds, count, records, eps, wall_time_s, command, code, resumed_with)
     write_json(out_dir / "results.json", results)
     (out_dir / "results.md").write_text(results_markdown(results))
     write_plots(out_dir, results, records)

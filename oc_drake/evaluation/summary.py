@@ -115,8 +115,28 @@ def results_page(dirs: Sequence[Path]) -> str:
     lines += ["", "The commands:", "", "```text"]
     for d, r in zip(dirs, rows, strict=True):
         lines.append(r.get("command") or f"(not recorded: {d.name})")
-    lines += ["```", ""]
+    lines += ["```", "", "The code each eval ran (`code` in its `results.json`; evals before 2026-12-24 did not record it):", ""]
+    for d, r in zip(dirs, rows, strict=True):
+        lines.append(f"- {d.name}: {_code(r)}")
+    lines.append("")
     return "\n".join(lines)
+
+
+def _code(r: dict[str, Any]) -> str:
+    """One eval's code: its commit (short), dirty or not, and any other code a resume ran."""
+
+    def one(code: dict[str, Any]) -> str:
+        if code.get("commit") is None:
+            return f"oc-drake {code.get('oc_drake')}, commit unknown"
+        return f"commit {code['commit'][:10]}{' (uncommitted changes)' if code.get('dirty') else ''}"
+
+    code = r.get("code")
+    if not code:
+        return "not recorded"
+    text = one(code)
+    if r.get("resumed_with"):
+        text += "; resumed with " + ", ".join(one(c) for c in r["resumed_with"])
+    return text
 
 
 def main(argv: Sequence[str] | None = None) -> int:

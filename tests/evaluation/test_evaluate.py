@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -12,6 +14,8 @@ from oc_drake.evaluation.evaluate import EPISODES_FILE, EvalInterrupted, evaluat
 from oc_drake.evaluation.protocol import episodes
 from oc_drake.evaluation.report import PLOTS
 from oc_drake.evaluation.runner import EvalConfig
+
+ROOT = Path(__file__).resolve().parents[2]
 
 CARRY = EvalConfig(task="carry-box", executor="kinematic")
 KEYS = (
@@ -217,6 +221,34 @@ def test_a_folder_from_before_a_new_setting_resumes_with_its_default(tmp_path):
     del meta["config"]["replanning"]  # as an eval written before the switch existed
     (tmp_path / "eval.json").write_text(json.dumps(meta))
     assert evaluate(STAND, seeds=[0], episodes_per_seed=1, out_dir=tmp_path, progress=False).ran == 0
+
+
+def test_the_code_an_eval_ran_is_recorded_and_a_resume_with_other_code_says_so(tmp_path, monkeypatch):
+    from oc_drake.evaluation import evaluate as module
+
+    code = module.code_version()
+    assert code["oc_drake"]
+    git = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True)
+    if git.returncode == 0:  # a checkout: the commit it runs
+        assert code["commit"] == git.stdout.strip() and isinstance(code["dirty"], bool)
+    first = {"oc_drake": "0.1.0", "commit": "a" * 40, "dirty": False}
+    later = {"oc_drake": "0.1.0", "commit": "b" * 40, "dirty": True}
+    monkeypatch.setattr(module, "code_version", lambda: first)
+    with pytest.raises(EvalInterrupted):
+        evaluate(STAND, seeds=[0], episodes_per_seed=2, out_dir=tmp_path, progress=False, on_record=_interrupt)
+    assert json.loads((tmp_path / "eval.json").read_text())["code"] == first
+    monkeypatch.setattr(module, "code_version", lambda: later)
+    done = evaluate(STAND, seeds=[0], episodes_per_seed=2, out_dir=tmp_path, progress=False)
+    meta = json.loads((tmp_path / "eval.json").read_text())
+    assert meta["code"] == first and meta["resumed_with"] == [later]
+    assert done.results["code"] == first and done.results["resumed_with"] == [later]
+    from oc_drake.evaluation.summary import results_page
+
+    assert "commit aaaaaaaaaa; resumed with commit bbbbbbbbbb (uncommitted changes)" in results_page([tmp_path])
+
+
+def _interrupt(record):
+    raise KeyboardInterrupt
 
 
 def test_keep_failed_keeps_the_files_of_failed_episodes_only(tmp_path):
