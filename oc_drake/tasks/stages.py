@@ -7,7 +7,8 @@ Completion is defined here, in one place, and in ``docs/tasks.md``:
 
 - carry-box, relocate-ball: the object's centre within the target's radius in x, y, resting on
   its support (its lowest point within 3 cm of the support's top, the floor's being 0: a box may
-  rest on any face, `lowest_point`), and, when the
+  rest on any face, `lowest_point`, but on a face: its axis nearest up within 15 degrees of
+  vertical), and, when the
   target has a yaw, its heading within 15 degrees of it (a box's heading modulo 90 degrees).
 - push-suitcase, slide-box, kick-ball: the object's centre within the target's radius in x, y.
 
@@ -39,6 +40,9 @@ from oc_drake.tasks.task import Stage, Target, Task
 
 REST_TOLERANCE_M = 0.03
 """How far above its support's top a placed object's bottom may be, m."""
+REST_TILT_RAD = math.radians(15.0)
+"""How far a placed box's axis nearest up may lean from vertical, rad: a box on any face, not on an edge (held
+tilted with a corner down, the lowest-point test alone declared a carry complete before its release: floor seed 4)."""
 YAW_TOLERANCE_RAD = math.radians(15)
 """Heading tolerance of a pose target with a yaw, rad."""
 
@@ -144,6 +148,8 @@ def stage_complete(scene: SceneSpec, stage: Stage, objects: ObjectStates) -> boo
         spec = scene.object(stage.object)
         if abs(lowest_point(pose, spec.half_extents, spec.kind) - support_top(scene, stage, objects)) > REST_TOLERANCE_M:
             return False
+        if spec.kind != "ball" and float(np.abs(quat_to_rotation(pose[3:7])[2]).max()) < math.cos(REST_TILT_RAD):
+            return False  # on an edge or a corner: still held, or leaning on something, not resting on a face
         if stage.target.yaw is not None:
             yaw = float(twist_angle(pose[3:]))
             period = math.pi / 2 if spec.kind == "box" else 2 * math.pi

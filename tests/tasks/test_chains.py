@@ -129,6 +129,15 @@ def test_a_box_resting_on_its_side_at_its_target_is_placed_and_one_held_above_it
         pose = np.array([2.05, 1.03, z, *on_side])
         assert lowest_point(pose, np.array(size) / 2, "box") == pytest.approx(z - 0.25, abs=1e-9)
         assert stage_complete(scene, stage, _with_pose(objects, "box", pose)) is expected, z
+    # Held tilted 30 degrees with an edge on the floor (its lowest point at 0): on an edge, not resting.
+    from oc_drake.spatial import axis_angle_to_rotation, rotation_to_quat
+
+    tilt = np.radians(30.0)
+    edge = rotation_to_quat(axis_angle_to_rotation(np.array([0.0, 1.0, 0.0]), tilt))
+    z = 0.22 * np.sin(tilt) + 0.15 * np.cos(tilt)
+    held = np.array([2.05, 1.03, z, *edge])
+    assert lowest_point(held, np.array(size) / 2, "box") == pytest.approx(0.0, abs=1e-9)
+    assert not stage_complete(scene, stage, _with_pose(objects, "box", held))
     upright = np.array([2.05, 1.03, 0.15, *yaw_quaternion(0.3)])
     assert stage_complete(scene, stage, _with_pose(objects, "box", upright))
     assert not stage_complete(scene, stage, _with_pose(objects, "box", upright + np.array([0.2, 0, 0, 0, 0, 0, 0])))
