@@ -307,11 +307,7 @@ def relative_yaw(q_a: ArrayLike, q_b: ArrayLike) -> FloatArray:
     For two upright objects it is the difference of their yaws (wrapped); a tilt between them (a box
     swinging in the hands, or lying on its side in both) adds no turn.
     """
-    a = np.asarray(q_a, dtype=np.float64)
-    b = np.asarray(q_b, dtype=np.float64)
-    w = a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2] + a[..., 3] * b[..., 3]
-    z = -a[..., 0] * b[..., 3] - a[..., 1] * b[..., 2] + a[..., 2] * b[..., 1] + a[..., 3] * b[..., 0]
-    return wrap_angle(2.0 * np.arctan2(z, w))
+    return twist_angle(quat_multiply(q_a, quat_conjugate(q_b)))
 
 
 def slerp(q0: ArrayLike, q1: ArrayLike, alpha: ArrayLike) -> FloatArray:
