@@ -31,7 +31,7 @@ Objects move only through contact: nothing here touches them.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from math import sqrt
 from typing import ClassVar
 
@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from oc_drake.models import g1
+from oc_drake.models.scene import FloorSpec
 from oc_drake.reference import Reference
 from oc_drake.spatial import (
     quat_to_rotation,
@@ -58,6 +59,8 @@ ARM_JOINTS = np.array([any(k in n for k in ("shoulder", "elbow", "wrist")) for n
 """(29,) which canonical joints belong to the arms."""
 HAND_FRICTION = 0.8
 """Friction coefficient of the rubber hands (`oc_drake.models.drake_builder`)."""
+DEFAULT_SUPPORT_FRICTION = FloorSpec().friction
+"""The friction of a scene's floor unless it gives one (`oc_drake.models.scene.FloorSpec`)."""
 
 
 @dataclass(frozen=True)
@@ -95,6 +98,9 @@ class AssistGains:
             1 Hz, near the stepping rate, and swung by up to 50 degrees without this.
         kd_hold: per rad/s of the object's rate about that axis, N m s/rad.
         max_hold_torque: bound on that torque, N m (about what the grip's friction can pass).
+        push_safety: the push's force on an object over the least force that slides it on its
+            support (its weight times the combined friction), split over the two palms
+            (`AssistedController.pushed_object`); 0 turns the push feedforward off.
         stiffness_scale: extra joint stiffness, as a multiple of each actuator's ``kp``,
             added by the executor at the physics rate (`joint_servo_targets`). The published
             gains give the arms a bandwidth of about 1 Hz under their own inertia, too slow to
@@ -117,6 +123,7 @@ class AssistGains:
     kp_hold: float = 5.0
     kd_hold: float = 1.0
     max_hold_torque: float = 3.0
+    push_safety: float = 1.3
     stiffness_scale: float = 3.0
     arm_stiffness_scale: float = 3.0
 
@@ -142,6 +149,8 @@ class AssistCommand:
             velocity (3 + 3, world) at the tick: the target of `pelvis_wrench`.
         squeeze: (2,) normal force each hand is set to press with (0 when not grasping), N.
         grasped: the object the hands squeeze, or ``None``.
+        pushed: the object the palms push (both on one face, the plan moving it), or ``None``.
+        push_force: (3,) the force the two palms together put on it, world frame, N (zero when none).
     """
 
     joint_targets: FloatArray
@@ -150,7 +159,16 @@ class AssistCommand:
     pelvis: FloatArray
     squeeze: FloatArray
     grasped: str | None
+    pushed: str | None = None
+    push_force: FloatArray = field(default_factory=lambda: np.zeros(3))
 
+
+PUSH_REACH_M = 0.08
+"""A palm pushes an object when its planned point is at most this far from the object's planned bounding box, m."""
+PUSH_LOOKAHEAD_FRAMES = 10
+"""The push's direction is the planned motion of the object's centre over this many frames ahead (0.2 s)."""
+PUSH_MIN_MOTION_M = 1e-3
+"""Less planned motion than this over `PUSH_LOOKAHEAD_FRAMES` is no push (the hands just rest on the face), m."""
 
 LIFT_RAMP_M = 0.02
 """The hands lift all of a held object's weight once the plan has it this far above where it rests, m (`carried_fraction`)."""
@@ -191,16 +209,52 @@ class AssistedController:
         masses: object name -> mass, kg (the objects the hands may hold).
         frictions: object name -> Coulomb friction coefficient.
         gains: gains and bounds.
+        half_extents: object name -> the half extents of its bounding box in its own frame, m
+            (`oc_drake.models.objects.half_extents`); required for every object of ``masses``.
+        support_friction: the Coulomb friction of what a pushed object slides on (the scene's
+            floor), combined with the object's own by Drake's rule for the push's force.
+
+    Raises:
+        ValueError: ``half_extents`` lacks an object of ``masses``, or gives one that is not 3 positive numbers.
     """
 
-    def __init__(self, masses: dict[str, float], frictions: dict[str, float], gains: AssistGains | None = None) -> None:
+    def __init__(
+        self,
+        masses: dict[str, float],
+        frictions: dict[str, float],
+        gains: AssistGains | None = None,
+        *,
+        half_extents: dict[str, tuple[float, float, float]] | None = None,
+        support_friction: float = DEFAULT_SUPPORT_FRICTION,
+    ) -> None:
+        if not (np.isfinite(support_friction) and support_friction >= 0.0):
+            raise ValueError(f"AssistedController.support_friction: must be finite and >= 0, got {support_friction!r}")
+        self.support_friction = float(support_friction)
         self.masses = dict(masses)
         self.frictions = dict(frictions)
         self.gains = gains or AssistGains()
+        extents = dict(half_extents or {})
+        self.half_extents: dict[str, FloatArray] = {}
+        for name in self.masses:
+            if name not in extents:
+                raise ValueError(f"AssistedController.half_extents: no entry for object {name!r} (it has a mass)")
+            h = np.asarray(extents[name], dtype=float)
+            if h.shape != (3,) or not np.all(np.isfinite(h)) or not np.all(h > 0):
+                raise ValueError(f"AssistedController.half_extents[{name!r}]: expected 3 positive numbers, got {extents[name]!r}")
+            self.half_extents[name] = h
         self._mm = mass_model()
 
     def grasped_object(self, ref: Reference, k: int, palms: FloatArray) -> str | None:
-        """The object both planned palms hold from opposite sides at frame ``k``, or ``None``."""
+        """The object both planned palms hold from opposite sides at frame ``k``, or ``None``.
+
+        Opposite sides: the object's centre lies between the palms along the line through them
+        (10 % to 90 % of the way), and that line passes through the object, the point of it
+        nearest the centre inside the planned bounding box. Two palms side by side on one face
+        (a push) pass the first test and fail the second: the line runs along the face, outside.
+        Read as a grasp, a two-handed push got the grip's squeeze, the hands driven apart with
+        184 N each for a 6 kg suitcase at friction 0.2 (push-suitcase seed 0), the arms flung
+        off the face.
+        """
         if not (ref.contacts[k, 0] and ref.contacts[k, 1]):
             return None
         span = palms[1] - palms[0]
@@ -213,10 +267,49 @@ class AssistedController:
                 continue
             c = ref.object_poses[k, i, :3]
             t = float((c - palms[0]) @ span) / length2
-            d = float(np.linalg.norm(palms[0] + t * span - c))
-            if 0.1 < t < 0.9 and d < best_d:
+            nearest = palms[0] + t * span
+            d = float(np.linalg.norm(nearest - c))
+            if not (0.1 < t < 0.9 and d < best_d):
+                continue
+            local = quat_to_rotation(ref.object_poses[k, i, 3:]).T @ (nearest - c)
+            if np.all(np.abs(local) <= self.half_extents[name]):
                 best, best_d = name, d
         return best
+
+    def pushed_object(self, ref: Reference, k: int, palms: FloatArray) -> tuple[str | None, FloatArray]:
+        """The object both planned palms push at frame ``k`` and the force they put on it together (world, N).
+
+        A push: both hand contacts on, both palm points within `PUSH_REACH_M` of the object's
+        planned bounding box, and the plan moving the object's centre by at least
+        `PUSH_MIN_MOTION_M` over the next `PUSH_LOOKAHEAD_FRAMES` frames. The force is
+        horizontal, along that motion, of ``push_safety`` times what slides the object (its weight
+        times its friction with the support combined with the support's). Without it the arms
+        held the hands where the plan had them and nothing more: on push-suitcase seed 0 the
+        palms stopped at the suitcase's face and it never moved (docs/closed_loop.md).
+        Grasped objects are not pushed (`grasped_object` comes first).
+        """
+        none = (None, np.zeros(3))
+        if self.gains.push_safety == 0.0 or not (ref.contacts[k, 0] and ref.contacts[k, 1]):
+            return none
+        ahead = min(k + PUSH_LOOKAHEAD_FRAMES, ref.num_frames - 1)
+        best, best_gap, best_force = None, np.inf, np.zeros(3)
+        for i, name in enumerate(ref.object_names):
+            if name not in self.masses:
+                continue
+            c = ref.object_poses[k, i, :3]
+            R = quat_to_rotation(ref.object_poses[k, i, 3:])
+            local = (palms - c) @ R  # (2, 3) the palms in the object's frame
+            outside = np.maximum(np.abs(local) - self.half_extents[name], 0.0)
+            gap = float(np.max(np.linalg.norm(outside, axis=1)))
+            motion = ref.object_poses[ahead, i, :2] - c[:2]
+            distance = float(np.hypot(motion[0], motion[1]))
+            if gap > PUSH_REACH_M or distance < PUSH_MIN_MOTION_M or gap >= best_gap:
+                continue
+            mu = combined_friction(self.frictions[name], self.support_friction)
+            magnitude = self.gains.push_safety * mu * self.masses[name] * G
+            best, best_gap = name, gap
+            best_force = np.array([motion[0] / distance * magnitude, motion[1] / distance * magnitude, 0.0])
+        return (best, best_force) if best is not None else none
 
     def __call__(self, ref: Reference, k: int, objects: ObjectStates | None = None) -> AssistCommand:
         """The command for reference frame ``k`` (clipped to the reference).
@@ -257,13 +350,20 @@ class AssistedController:
                 torques = [(1, -hold / 2.0), (2, -hold / 2.0)]  # the object's reaction on each hand
             squeeze[:] = normal
             carried = mass
+            pushed, push_force = None, np.zeros(3)
+        else:
+            pushed, push_force = self.pushed_object(ref, k, palms)
+            if pushed is not None:
+                # The object's reaction on each palm: half the push, backwards.
+                forces.append((1, palms[0], -push_force / 2.0))
+                forces.append((2, palms[1], -push_force / 2.0))
         forces.extend(self._feet_forces(ref, k, pose, carried))
         tau = static_torques(pose, forces, torques)
         targets = q_plan + tau / g1.KP
         R_plan = quat_to_rotation(quat_plan)
         w_plan = rotation_error(quat_to_rotation(ref.pelvis_quaternion[k1]), R_plan) / dt
         pelvis = np.concatenate([p_plan, quat_plan, (ref.pelvis_position[k1] - p_plan) / dt, w_plan])
-        return AssistCommand(targets, v_plan, tau, pelvis, squeeze, grasped)
+        return AssistCommand(targets, v_plan, tau, pelvis, squeeze, grasped, pushed, push_force)
 
     def _hold_torque(self, ref: Reference, k: int, name: str, objects: ObjectStates, axis: FloatArray) -> FloatArray:
         """(3,) the torque the hands put on held object ``name``: back toward its planned tilt about ``axis``."""

@@ -79,6 +79,10 @@ def test_gains_reject_negative_or_nan_fields() -> None:
         AssistGains(kd_tilt=float("nan"))
 
 
+BOX_HALF = {"box": (0.15, 0.2, 0.3)}
+"""The test box's half extents, m."""
+
+
 def _reference(contacts: tuple[bool, bool, bool, bool], object_xy: tuple[float, float]) -> object:
     q = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
     box = np.array([[*object_xy, 0.9, 1.0, 0.0, 0.0, 0.0]])
@@ -88,7 +92,7 @@ def _reference(contacts: tuple[bool, bool, bool, bool], object_xy: tuple[float, 
 
 
 def test_the_grip_squeezes_only_an_object_between_the_palms() -> None:
-    controller = AssistedController({"box": 2.0}, {"box": 0.8}, AssistGains(grip_safety=2.0))
+    controller = AssistedController({"box": 2.0}, {"box": 0.8}, AssistGains(grip_safety=2.0), half_extents=BOX_HALF)
     q = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
     pose = mass_model().pose(np.array([0.0, 0.0, 0.76]), yaw_quaternion(0.0), q)
     between = (pose.tracked_p[1] + pose.tracked_p[2]) / 2
@@ -102,6 +106,78 @@ def test_the_grip_squeezes_only_an_object_between_the_palms() -> None:
     # Squeezing changes the arms' feedforward, not the plan's joint positions.
     assert not np.allclose(held.feedforward, off.feedforward)
     assert np.allclose(held.joint_targets - held.feedforward / g1.KP, off.joint_targets - off.feedforward / g1.KP)
+
+
+def test_two_palms_side_by_side_on_one_face_are_a_push_not_a_grasp() -> None:
+    # push-suitcase seed 0: read as a grasp, the push got the grip's squeeze and the arms were flung off the face.
+    controller = AssistedController({"box": 2.0}, {"box": 0.8}, half_extents=BOX_HALF)
+    q = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
+    pose = mass_model().pose(np.array([0.0, 0.0, 0.76]), yaw_quaternion(0.0), q)
+    palms = [pose.tracked_p[1 + h] + pose.tracked_R[1 + h] @ g1.HAND_PALM_POINT[b] for h, b in
+             enumerate((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))]  # fmt: skip
+    between = (palms[0] + palms[1]) / 2
+    # The box ahead of the palms, its near face at the palms' line: the centre is between them
+    # along the line (the test the grasp had alone), the line itself outside the box.
+    ahead = controller(_reference((True, True, True, True), (float(between[0]) + 0.16, float(between[1]))), 1)
+    assert ahead.grasped is None and np.all(ahead.squeeze == 0)
+    inside = controller(_reference((True, True, True, True), (float(between[0]) + 0.14, float(between[1]))), 1)
+    assert inside.grasped == "box"
+
+
+def _pushed_reference(start_xy: tuple[float, float], end_xy: tuple[float, float]) -> object:
+    """Both hands on, the box (BOX_HALF) sliding from ``start_xy`` to ``end_xy`` on the floor while the pelvis follows."""
+    q = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
+    start_box = np.array([[*start_xy, 0.3, 1.0, 0.0, 0.0, 0.0]])
+    end_box = np.array([[*end_xy, 0.3, 1.0, 0.0, 0.0, 0.0]])
+    shift = np.array([end_xy[0] - start_xy[0], end_xy[1] - start_xy[1], 0.0])
+    start = Keyframe(np.array([0.0, 0.0, 0.76]), yaw_quaternion(0.0), q, start_box)
+    end = Keyframe(np.array([0.0, 0.0, 0.76]) + shift, yaw_quaternion(0.0), q, end_box)
+    return build_reference(start, [Phase("push", end, (True, True, True, True))], object_names=("box",))
+
+
+def _palms_midpoint() -> np.ndarray:
+    q = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
+    pose = mass_model().pose(np.array([0.0, 0.0, 0.76]), yaw_quaternion(0.0), q)
+    palms = [pose.tracked_p[1 + h] + pose.tracked_R[1 + h] @ g1.HAND_PALM_POINT[b] for h, b in
+             enumerate((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))]  # fmt: skip
+    return (palms[0] + palms[1]) / 2
+
+
+def test_palms_on_a_face_the_plan_moves_push_it_with_what_its_friction_needs() -> None:
+    from oc_drake.assist import DEFAULT_SUPPORT_FRICTION
+
+    controller = AssistedController({"box": 2.0}, {"box": 0.8}, half_extents=BOX_HALF, support_friction=0.5)
+    mid = _palms_midpoint()
+    # The box's near face (x half extent 0.15) just ahead of the palms, the plan moving it 0.3 m along +x.
+    x0 = float(mid[0]) + 0.16
+    ref = _pushed_reference((x0, float(mid[1])), (x0 + 0.3, float(mid[1])))
+    cmd = controller(ref, 5)
+    assert cmd.pushed == "box" and cmd.grasped is None and np.all(cmd.squeeze == 0)
+    need = AssistGains().push_safety * combined_friction(0.8, 0.5) * 2.0 * 9.81
+    assert np.allclose(cmd.push_force, [need, 0.0, 0.0], atol=1e-9)
+    # Along the planned motion: a push toward -y gets a force toward -y.
+    sideways = controller(_pushed_reference((x0, float(mid[1])), (x0, float(mid[1]) - 0.3)), 5)
+    assert sideways.pushed == "box" and sideways.push_force[1] == pytest.approx(-need) and abs(sideways.push_force[0]) < 1e-9
+    # The push changes the arms' feedforward (the reaction on the palms), not the plan.
+    off = AssistedController({"box": 2.0}, {"box": 0.8}, AssistGains(push_safety=0.0), half_extents=BOX_HALF)(ref, 5)
+    assert off.pushed is None and np.all(off.push_force == 0)
+    assert not np.allclose(cmd.feedforward[ARM_JOINTS], off.feedforward[ARM_JOINTS])
+    # A box the plan leaves where it is, or one out of reach, is not pushed.
+    still = controller(_pushed_reference((x0, float(mid[1])), (x0, float(mid[1]))), 5)
+    assert still.pushed is None
+    far = controller(_pushed_reference((x0 + 0.2, float(mid[1])), (x0 + 0.5, float(mid[1]))), 5)
+    assert far.pushed is None
+    # Without a support friction the floor's default is used, and a negative one is refused.
+    assert AssistedController({}, {}).support_friction == DEFAULT_SUPPORT_FRICTION
+    with pytest.raises(ValueError, match="support_friction"):
+        AssistedController({}, {}, support_friction=-0.1)
+
+
+def test_the_controller_needs_the_extents_of_every_object_it_may_hold() -> None:
+    with pytest.raises(ValueError, match="half_extents.*'box'"):
+        AssistedController({"box": 2.0}, {"box": 0.8})
+    with pytest.raises(ValueError, match=r"half_extents\['box'\]"):
+        AssistedController({"box": 2.0}, {"box": 0.8}, half_extents={"box": (0.1, -0.1, 0.1)})
 
 
 def test_servo_targets_are_the_plan_plus_feedforward_when_on_the_plan() -> None:
@@ -118,7 +194,7 @@ def test_servo_targets_are_the_plan_plus_feedforward_when_on_the_plan() -> None:
 def test_the_hands_hold_a_tilted_box_back_toward_its_planned_tilt() -> None:
     from oc_drake.state import ObjectStates
 
-    controller = AssistedController({"box": 2.0}, {"box": 0.8})
+    controller = AssistedController({"box": 2.0}, {"box": 0.8}, half_extents=BOX_HALF)
     q = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
     pose = mass_model().pose(np.array([0.0, 0.0, 0.76]), yaw_quaternion(0.0), q)
     between = (pose.tracked_p[1] + pose.tracked_p[2]) / 2
@@ -216,7 +292,7 @@ def test_the_hands_lift_only_the_weight_the_plan_has_off_its_support() -> None:
     expected = np.clip((z[held] - 0.9) / LIFT_RAMP_M, 0.0, 1.0)  # rest is 0.9 m at both ends here
     np.testing.assert_allclose(fractions, expected, atol=1e-12)
     assert fractions[0] == 0.0 and fractions[-1] == 0.0 and fractions.max() == 1.0
-    controller = AssistedController({"box": 2.0}, {"box": 0.8})
+    controller = AssistedController({"box": 2.0}, {"box": 0.8}, half_extents=BOX_HALF)
     top = int(held[np.argmax(z[held])])
     rest, lifted = controller(ref, int(held[0])), controller(ref, top)
     assert rest.grasped == lifted.grasped == "box"

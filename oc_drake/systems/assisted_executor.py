@@ -59,6 +59,8 @@ class AssistedExecutor(AssistServo):
         robot: the G1's model instance.
         masses: object name -> kg, the objects the hands may hold.
         frictions: object name -> Coulomb friction coefficient.
+        half_extents: object name -> its bounding box's half extents, m (which palms hold it, `AssistedController`).
+        support_friction: the floor's friction (the force a push needs, `AssistedController`).
         initial_positions: (29,) the joint targets before the first tick, rad.
         gains: gains and bounds of the assist.
     """
@@ -70,11 +72,15 @@ class AssistedExecutor(AssistServo):
         robot: Any,
         masses: dict[str, float],
         frictions: dict[str, float],
+        half_extents: dict[str, tuple[float, float, float]],
+        support_friction: float,
         initial_positions: np.ndarray,
         gains: AssistGains | None = None,
     ) -> None:
         super().__init__()
-        self.controller = AssistedController(masses, frictions, gains)
+        self.controller = AssistedController(
+            masses, frictions, gains, half_extents=half_extents, support_friction=support_friction
+        )
         self.gains = self.controller.gains
         self._DeclareServo(plant, robot)
         self.plan_input = self.DeclareAbstractInputPort("plan", AbstractValue.Make(None))

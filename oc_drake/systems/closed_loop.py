@@ -315,6 +315,7 @@ def _build_physical_loop(  # type: ignore[no-untyped-def]
                 active_object=active,
                 masses={o.name: o.mass for o in scene.movable_objects},
                 frictions={o.name: o.mu for o in scene.movable_objects},
+                support_friction=scene.floor.friction,
             )
         )
         ex.set_name("cf_track_policy")
@@ -338,6 +339,8 @@ def _build_physical_loop(  # type: ignore[no-untyped-def]
                 robot=drake.robot,
                 masses={o.name: o.mass for o in scene.movable_objects},
                 frictions={o.name: o.mu for o in scene.movable_objects},
+                half_extents={o.name: o.half_extents for o in scene.movable_objects},
+                support_friction=scene.floor.friction,
                 initial_positions=scene.robot.joint_vector(),
                 gains=gains,
             )

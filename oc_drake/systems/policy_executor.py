@@ -9,7 +9,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, EventStatus, LeafSystem, State
 
 from oc_drake.actions import ACTION_MODES, active_object_pose, joint_targets, uses_reference
-from oc_drake.assist import AssistedController
+from oc_drake.assist import DEFAULT_SUPPORT_FRICTION, AssistedController
 from oc_drake.errors import InvalidPolicyError
 from oc_drake.models import g1
 from oc_drake.observation import (
@@ -100,6 +100,7 @@ class PolicyExecutor(LeafSystem):
         active_object: the object whose state the observation carries (``None``: no object).
         masses: object name -> kg, the objects the hands may hold (the residual feedforward's grip).
         frictions: object name -> Coulomb friction coefficient (the same).
+        support_friction: the floor's friction (the same: the force a push needs).
     """
 
     def __init__(
@@ -110,6 +111,7 @@ class PolicyExecutor(LeafSystem):
         active_object: str | None,
         masses: dict[str, float] | None = None,
         frictions: dict[str, float] | None = None,
+        support_friction: float = DEFAULT_SUPPORT_FRICTION,
     ) -> None:
         super().__init__()
         if isinstance(checkpoint, OnnxPolicy):
@@ -118,7 +120,13 @@ class PolicyExecutor(LeafSystem):
         else:
             self._policy = load_executor_policy(checkpoint)
         self.action_mode = self._policy.metadata.action_mode
-        self._controller = AssistedController(dict(masses or {}), dict(frictions or {}))
+        masses = dict(masses or {})
+        self._controller = AssistedController(
+            masses,
+            dict(frictions or {}),
+            half_extents={k: tuple(v) for k, v in half_extents.items() if k in masses},
+            support_friction=support_friction,
+        )
         self._half = {k: np.asarray(v, dtype=float) for k, v in half_extents.items()}
         self._active = active_object
         self.robot_input = self.DeclareAbstractInputPort("robot", AbstractValue.Make(None))

@@ -205,7 +205,10 @@ def test_a_residual_policy_tracks_the_frame_of_the_tick_with_the_envs_feedforwar
     lift = int(np.flatnonzero(ref.phase == ref.phase_names.index("lift"))[0]) + 3
     masses = {o.name: o.mass for o in scene.movable_objects}
     frictions = {o.name: o.mu for o in scene.movable_objects}
-    track = ReferenceTrack.of(ref, AssistedController(masses, frictions))  # the training env's per-frame feedforward
+    half = {o.name: o.half_extents for o in scene.movable_objects}
+    track = ReferenceTrack.of(
+        ref, AssistedController(masses, frictions, half_extents=half)
+    )  # the training env's per-frame feedforward
     bare = ReferenceTrack.of(ref, AssistedController({}, {})).feedforward
     assert np.abs(track.feedforward[lift] - bare[lift]).max() > 0.5  # the grip is in it
     nominal = g1.NOMINAL_POSES[g1.DEFAULT_POSE]

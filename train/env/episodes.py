@@ -162,7 +162,12 @@ def source_motions(source: EpisodeSource) -> list[ExpertMotion]:
 
 def _controller(scene: SceneSpec) -> AssistedController:
     movable = scene.movable_objects
-    return AssistedController({o.name: o.mass for o in movable}, {o.name: o.mu for o in movable})
+    return AssistedController(
+        {o.name: o.mass for o in movable},
+        {o.name: o.mu for o in movable},
+        half_extents={o.name: o.half_extents for o in movable},
+        support_friction=scene.floor.friction,
+    )
 
 
 class StandSource:
