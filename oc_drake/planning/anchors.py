@@ -18,6 +18,7 @@ direction, the stance beside and 0.2 m behind it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -291,6 +292,32 @@ def push_anchor(obj: ObjectGeometry, goal_xy: FloatArray, *, skill: str) -> Push
         right,
         face,
     )
+
+
+PUSH_DIRECT_MAX_ANGLE = math.radians(10.0)
+"""A goal within this angle of a face's normal is pushed to straight (`push_legs`), rad. Beyond, the palms'
+friction (0.32 between rubber and a suitcase: 18 degrees) would be most of what keeps them on the face."""
+
+
+def push_legs(obj: ObjectGeometry, goal_xy: FloatArray) -> list[FloatArray]:
+    """Where each straight push of ``obj`` toward ``goal_xy`` ends, (x, y) each: one or two legs.
+
+    A push goes along the normal of the face the palms are on (two palms on one face push it;
+    they cannot pull it sideways or turn it in place). With the goal within `PUSH_DIRECT_MAX_ANGLE`
+    of the best face's normal, one push goes straight to it (the palms' friction takes the small
+    sideways part). Otherwise the first leg goes along that normal as far as the goal lies along
+    it, the second from the adjacent face along its normal to the goal.
+    """
+    c = obj.position[:2]
+    to_goal = np.asarray(goal_xy, dtype=float) - c
+    distance = float(np.linalg.norm(to_goal))
+    if distance == 0.0:
+        return [np.asarray(goal_xy, dtype=float)]
+    normal = max((s * obj.axis(i) for i in (0, 1) for s in (1.0, -1.0)), key=lambda n: float(n @ to_goal))
+    along = float(normal @ to_goal)
+    if math.acos(min(1.0, along / distance)) <= PUSH_DIRECT_MAX_ANGLE:
+        return [np.asarray(goal_xy, dtype=float)]
+    return [c + normal * along, np.asarray(goal_xy, dtype=float)]
 
 
 @dataclass(frozen=True)

@@ -10,8 +10,9 @@ Phase templates (the paper's appendix), each phase with its contact flags (hands
 
 - carry-box, relocate-ball: approach, crouch_grasp, lift (hands on), transport (hands on),
   crouch_place (hands on), recover.
-- push-suitcase: approach (to 0.4 m behind the push face), crouch_contact (hands on), align
-  (hands on, turning so the goal lies ahead), push (hands on), recover.
+- push-suitcase: approach (to 0.4 m behind the push face), crouch_contact (hands on), push (hands
+  on, straight along the face's normal), recover; twice, from adjacent faces, when the goal lies more
+  than 10 degrees off every face's normal (`anchors.push_legs`).
 - slide-box: approach (to 0.2 m behind), slide (right foot on the box).
 - kick-ball: approach, strike (right foot on the ball for the contact frames), recover.
 

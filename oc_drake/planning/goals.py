@@ -47,14 +47,15 @@ TEMPLATES: dict[str, tuple[tuple[str, tuple[bool, bool]], ...]] = {
         ("transport", (True, True)), ("crouch_place", (True, True)), ("recover", (False, False)),
     ),
     "push-suitcase": (
-        ("approach", (False, False)), ("crouch_contact", (True, True)), ("align", (True, True)),
-        ("push", (True, True)), ("recover", (False, False)),
+        ("approach", (False, False)), ("crouch_contact", (True, True)), ("push", (True, True)),
+        ("recover", (False, False)),
     ),
     "slide-box": (("approach", (False, False)), ("slide", (False, False))),
     "kick-ball": (("approach", (False, False)), ("strike", (False, False)), ("recover", (False, False))),
 }  # fmt: skip
 """Phase order and hand contact flags of each template (optional phases may be skipped: ``waypoint``,
-``stand`` before, ``align`` when already aligned, ``approach`` when already there)."""
+``stand`` before, ``approach`` when already there). A push-suitcase plan is its template once or twice
+in a row: one straight push, or two along adjacent faces' normals (`anchors.push_legs`)."""
 
 HANDS_OFF = (False, False, True, True)
 """Contact flags (left hand, right hand, left foot, right foot) of a phase with the hands free and both feet down."""

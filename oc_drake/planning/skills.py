@@ -38,6 +38,7 @@ from oc_drake.planning.anchors import (
     hold_distance,
     kick_anchor,
     push_anchor,
+    push_legs,
     slide_anchor,
 )
 from oc_drake.planning.goals import HANDS_OFF, HANDS_ON, CfGenConfig, Goal
@@ -426,11 +427,34 @@ class SkillPhases:
     # push-suitcase
 
     def push(self, start: Keyframe, obj: ObjectGeometry, goal: Goal) -> list[Phase]:
-        """push-suitcase: approach, crouch_contact, align (when the goal is not ahead), push, recover."""
-        skill = goal.skill
+        """push-suitcase: one straight push, or two (`push_legs`), each approach, crouch_contact, push, recover.
+
+        Every push moves the suitcase without turning it, the palms on a face and the robot facing
+        along that face's normal. The goal within `PUSH_DIRECT_MAX_ANGLE` of the best face's normal
+        is pushed to directly; otherwise the suitcase goes along that normal first, then from the
+        adjacent face along its normal. An earlier template turned the robot and the suitcase about
+        the pelvis, hands on, until the goal lay ahead (``align``): two palms on one face cannot do
+        that in physics (the suitcase would have to slide sideways under them), so the suitcase
+        stayed, the plan's did not, and the monitor replanned every try (push-suitcase seed 0:
+        5 replans in 120 s, the suitcase never moved).
+        """
+        phases: list[Phase] = []
+        current, geometry = start, obj
+        for leg_target in push_legs(geometry, np.asarray(goal.position[:2], dtype=float)):
+            leg = self._push_leg(current, geometry, leg_target, goal.skill)
+            phases += leg
+            current = leg[-1].end
+            geometry = replace(geometry, position=np.asarray(current.object_poses[0, :3], dtype=float))
+        return phases
+
+    def _push_leg(self, start: Keyframe, obj: ObjectGeometry, target: FloatArray, skill: str) -> list[Phase]:
+        """One straight push of ``obj`` to ``target`` (x, y) from the face `push_anchor` picks, then the release."""
         kf = self.keyframes
-        anchor = push_anchor(obj, np.asarray(goal.position[:2], dtype=float), skill=skill)
+        anchor = push_anchor(obj, target, skill=skill)
         yaw = anchor.yaw
+        move = target - obj.position[:2]
+        if float(move @ anchor.direction) <= 0.0:
+            raise PlanningError(f"{skill}: the goal is behind the push face; choose a goal beyond the suitcase")
         object_pose = start.object_poses[0]
         phases = self.approach(start, obj, Stance(anchor.pre_contact_stance, yaw))
         current = phases[-1].end if phases else start
@@ -457,24 +481,12 @@ class SkillPhases:
         phases += [Phase("crouch_contact", pre, HANDS_OFF), Phase("crouch_contact", contact, HANDS_ON)]
         current = contact
         pelvis = contact.pelvis_position[:2].copy()
-        target = np.asarray(goal.position[:2], dtype=float)
-        # Align: turn (with the suitcase) until the goal lies straight ahead of the pelvis.
-        to_goal = target - pelvis
-        ahead = float(np.linalg.norm(obj.position[:2] - pelvis))
-        if np.linalg.norm(to_goal) <= ahead:
-            raise PlanningError(f"{skill}: the goal is behind the push face; choose a goal beyond the suitcase")
-        turn = float(wrap_angle(heading(to_goal) - yaw))
-        if abs(turn) > math.radians(1):
-            align = self.walk(current, Stance(pelvis, yaw + turn), name="align", carried=True, hands=(True, True))
-            phases += align
-            current = align[-1].end if align else current
-            yaw += turn
-        distance = float(np.linalg.norm(to_goal)) - ahead
-        heading_vec = np.array([np.cos(yaw), np.sin(yaw)])
-        push = self.walk(current, Stance(pelvis + heading_vec * distance, yaw), name="push", carried=True, hands=(True, True))
+        # The robot keeps its heading and moves with the suitcase: the stance shifts by the suitcase's move.
+        push = self.walk(current, Stance(pelvis + move, yaw), name="push", carried=True, hands=(True, True))
         phases += push
         current = push[-1].end if push else current
         final_pose = current.object_poses[0]
+        heading_vec = np.array([np.cos(yaw), np.sin(yaw)])
         release_anchor = HandAnchor(
             heading_vec,
             current.pelvis_position[:2],

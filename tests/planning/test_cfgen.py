@@ -21,7 +21,7 @@ from oc_drake.spatial import quat_multiply, quat_to_rotation, yaw_quaternion
 from oc_drake.state import ObjectStates, RobotState
 
 SCENES = 50
-OPTIONAL = {"stand", "waypoint", "align"}
+OPTIONAL = {"stand", "waypoint"}
 HANDS = ForwardKinematics((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))
 FEET = ForwardKinematics((g1.LEFT_FOOT_BODY, g1.RIGHT_FOOT_BODY))
 LOWER, UPPER = g1.joint_limits()
@@ -57,10 +57,12 @@ def _check_common(ref: Reference, skill: str) -> None:
     runs = _phase_runs(ref)
     order = [n for n, _ in runs if n not in OPTIONAL]
     template = [n for n, _ in TEMPLATES[skill] if n not in OPTIONAL]
-    assert order == template, f"{skill}: phases {order} != template {template}"
+    # A push-suitcase plan is one straight push or two (anchors.push_legs): its template once or twice.
+    allowed = [template, template * 2] if skill == "push-suitcase" else [template]
+    assert order in allowed, f"{skill}: phases {order} != template {template}"
     flags = dict(TEMPLATES[skill])
     for name, frames in runs:
-        if name in OPTIONAL and name != "align":
+        if name in OPTIONAL:
             assert not ref.contacts[frames][:, :2].any(), name
             continue
         expected = flags[name]
@@ -117,8 +119,9 @@ def test_contact_skills_over_random_scenes(skill):
         _check_common(ref, skill)
         final = ref.object_poses[-1, 0, :2]
         if skill == "push-suitcase":
-            k = dict(_phase_runs(ref))["crouch_contact"][-1]
-            _feet_flat_on_floor(ref, k)
+            for name, frames in _phase_runs(ref):
+                if name == "crouch_contact":  # every leg's contact keyframe
+                    _feet_flat_on_floor(ref, frames[-1])
             # The suitcase centre is predicted at the goal.
             np.testing.assert_allclose(final, goal.position, atol=0.05, err_msg=f"seed {seed}")  # footstep discretization
         elif skill == "slide-box":
@@ -178,7 +181,7 @@ def test_replan_from_a_perturbed_object_starts_at_the_robot_and_reaches_the_obje
         np.testing.assert_allclose(new.object_poses[0, 0, :3], poses[0, :3], atol=1e-9)
         np.testing.assert_allclose(quat_to_rotation(new.object_poses[0, 0, 3:]), quat_to_rotation(poses[0, 3:]), atol=1e-9)
         contact = "crouch_grasp" if skill != "push-suitcase" else "crouch_contact"
-        kc = dict(_phase_runs(new))[contact][-1]
+        kc = next(ix for n, ix in _phase_runs(new) if n == contact)[-1]  # the first contact (a push may have two legs)
         palms = _palms(new, kc)
         half = np.array(scene.object(goal.object).half_extents)
         local = (palms - poses[0, :3]) @ quat_to_rotation(poses[0, 3:])
