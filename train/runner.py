@@ -544,7 +544,13 @@ class Runner:
                 self.env_steps += batch
                 episode_length = _mean(self.episode_lengths)
                 survival = _mean(self.episode_time_outs)
-                dropped = self.assist.update(episode_length, row_rollout["mean_reward"], survival)
+                # The curriculum judges a full window only: the first iterations of a run (or of a resumed
+                # one, whose window starts empty) see a handful of finished episodes, and one time-out
+                # there read as 100 % survival and dropped the scale at once (cpu-loco-bal-spread).
+                full = len(self.episode_lengths) == self.cfg.assist.window
+                dropped = self.assist.update(
+                    episode_length if full else None, row_rollout["mean_reward"], survival if full else None
+                )
                 self._sync_assist()
                 row: dict[str, Any] = {
                     "iteration": self.iteration,

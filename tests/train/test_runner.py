@@ -183,12 +183,25 @@ def test_the_survival_metric_counts_time_outs_among_finished_episodes():
 
 def test_survival_reaches_the_metrics_and_drives_the_schedule(tmp_path):
     # The fake env's episodes all end in time-outs (32 steps, errors stay below its failure bound at the start).
-    assist = AssistConfig(enabled=True, initial=1.0, step=0.5, metric="survival", threshold=0.5, patience=1)
+    # A window of 8: the 8 worlds' first episodes fill it within the first 40-step rollout.
+    assist = AssistConfig(enabled=True, initial=1.0, step=0.5, metric="survival", threshold=0.5, patience=1, window=8)
     cfg = tiny(assist=assist, rollout=40)
     Runner(cfg, out_dir=tmp_path, env_factory=lambda c, d, s: FakeTrackingEnv(c.env.num_envs, device=d, seed=s)).train()
     got = rows(tmp_path)
     assert got[0]["survival"] is not None and 0.0 <= got[0]["survival"] <= 1.0
     assert [row["assist_dropped"] for row in got] == [row["survival"] >= 0.5 for row in got]
+
+
+def test_the_curriculum_waits_for_a_full_window_of_finished_episodes(tmp_path):
+    # cpu-loco-bal-spread: resumed with an empty window, one time-out read as 100 % survival and the
+    # scale dropped in the first iteration. 16 finished episodes in two iterations never fill 200.
+    assist = AssistConfig(enabled=True, initial=1.0, step=0.5, metric="survival", threshold=0.5, patience=1, window=200)
+    cfg = tiny(assist=assist, rollout=40)
+    Runner(cfg, out_dir=tmp_path, env_factory=lambda c, d, s: FakeTrackingEnv(c.env.num_envs, device=d, seed=s)).train()
+    got = rows(tmp_path)
+    assert all(row["survival"] is not None and row["survival"] >= 0.5 for row in got)  # it would have dropped
+    assert [row["assist_dropped"] for row in got] == [False, False]
+    assert [row["assist_scale"] for row in got] == [1.0, 1.0]
 
 
 def test_assist_scale_reaches_the_env_and_the_metrics(tmp_path):
