@@ -305,8 +305,10 @@ def push_legs(obj: ObjectGeometry, goal_xy: FloatArray) -> list[FloatArray]:
     A push goes along the normal of the face the palms are on (two palms on one face push it;
     they cannot pull it sideways or turn it in place). With the goal within `PUSH_DIRECT_MAX_ANGLE`
     of the best face's normal, one push goes straight to it (the palms' friction takes the small
-    sideways part). Otherwise the first leg goes along that normal as far as the goal lies along
-    it, the second from the adjacent face along its normal to the goal.
+    sideways part). Otherwise the first leg moves it sideways, from the adjacent face along its
+    normal, until the goal lies straight along the best face's normal; the second pushes it there.
+    The long leg comes last so that the suitcase arrives the way the goal lies from it: a goal
+    beneath a shelf (carry-push) is entered through the shelf's open side, not from beside it.
     """
     c = obj.position[:2]
     to_goal = np.asarray(goal_xy, dtype=float) - c
@@ -317,7 +319,7 @@ def push_legs(obj: ObjectGeometry, goal_xy: FloatArray) -> list[FloatArray]:
     along = float(normal @ to_goal)
     if math.acos(min(1.0, along / distance)) <= PUSH_DIRECT_MAX_ANGLE:
         return [np.asarray(goal_xy, dtype=float)]
-    return [c + normal * along, np.asarray(goal_xy, dtype=float)]
+    return [c + (to_goal - normal * along), np.asarray(goal_xy, dtype=float)]
 
 
 @dataclass(frozen=True)

@@ -81,7 +81,7 @@ def test_a_push_goes_straight_when_the_goal_is_near_a_face_normal_and_in_two_leg
         np.testing.assert_allclose(first, n1 * np.linalg.norm(first), atol=1e-9)
         np.testing.assert_allclose(second, n2 * np.linalg.norm(second), atol=1e-9)
         assert abs(float(n1 @ n2)) < 1e-9
-        assert np.linalg.norm(first) >= np.linalg.norm(second) - 1e-9  # the first along the best face
+        assert np.linalg.norm(first) <= np.linalg.norm(second) + 1e-9  # sideways first, the last along the best face
     # Exactly along a face's normal, and 9 and 11 degrees off it.
     obj = _suitcase(0.0)
     for degrees, count in ((0.0, 1), (9.0, 1), (11.0, 2)):
