@@ -14,6 +14,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.geometry import (
     AddContactMaterial,
@@ -49,6 +50,8 @@ from oc_drake.models.objects import object_primitives
 from oc_drake.models.scene import ObjectSpec, Pose, SceneSpec
 from oc_drake.state import RobotState
 from oc_drake.timing import PHYSICS_TIME_STEP_S
+
+FloatArray = NDArray[np.float64]
 
 POINT_CONTACT_STIFFNESS = 2e5
 """N/m for every collision geometry (Drake's default was far too soft for the G1, see g1_facts.md)."""
@@ -160,6 +163,28 @@ def _add_robot(plant: MultibodyPlant, *, visual: bool, foot_friction: float, sho
     return robot, actuators, geometries
 
 
+CORNER_SPHERE_RADIUS_M = 1e-3
+"""Radius of the spheres in the corners of a movable box or suitcase, m (`corner_sphere_centres`)."""
+
+
+def corner_sphere_centres(size: tuple[float, ...]) -> FloatArray:
+    """(8, 3) centres, in the object frame, of the spheres that give a movable box its corners in point contact.
+
+    Under Drake's point contact a box-box pair (a box on the floor or on a table) yields one
+    contact point, the deepest, so a resting box rocks from corner to corner and creeps: measured
+    alone on the floor for 16 s, a 6 kg suitcase at friction 0.2 turned 0.54 rad about z (0.034
+    rad/s, enough for the failure monitor to replan every push-suitcase plan before the robot got
+    there) and a box at 0.8 turned 0.026 rad. A sphere of `CORNER_SPHERE_RADIUS_M` inside each
+    corner, touching its three faces, gives every face resting on a support four contact points
+    and the creep vanishes (below 1e-4 rad in the same test). MuJoCo's box collisions give
+    several contact points themselves, so this brings the two engines closer.
+    """
+    r = CORNER_SPHERE_RADIUS_M
+    half = np.asarray(size[:3], dtype=float) / 2.0 - r
+    signs = np.array([[sx, sy, sz] for sx in (-1.0, 1.0) for sy in (-1.0, 1.0) for sz in (-1.0, 1.0)])
+    return np.asarray(signs * half, dtype=float)
+
+
 def _register_object(plant: MultibodyPlant, body: Body, obj: ObjectSpec, X_BO: RigidTransform) -> None:
     color = np.array(obj.color or _DEFAULT_COLORS[obj.kind])
     for i, prim in enumerate(object_primitives(obj.kind, obj.size)):
@@ -167,6 +192,12 @@ def _register_object(plant: MultibodyPlant, body: Body, obj: ObjectSpec, X_BO: R
         X_BG = X_BO @ X_OG
         plant.RegisterCollisionGeometry(body, X_BG, shape, f"{obj.name}_{i}", _proximity(obj.mu))
         plant.RegisterVisualGeometry(body, X_BG, shape, f"{obj.name}_{i}_visual", color)
+    if obj.movable and obj.kind in ("box", "suitcase"):
+        for j, centre in enumerate(corner_sphere_centres(obj.size)):
+            X_BG = X_BO @ RigidTransform(centre)
+            plant.RegisterCollisionGeometry(
+                body, X_BG, Sphere(CORNER_SPHERE_RADIUS_M), f"{obj.name}_corner_{j}", _proximity(obj.mu)
+            )
 
 
 def object_spatial_inertia(obj: ObjectSpec) -> SpatialInertia:
