@@ -169,6 +169,8 @@ PUSH_LOOKAHEAD_FRAMES = 10
 """The push's direction is the planned motion of the object's centre over this many frames ahead (0.2 s)."""
 PUSH_MIN_MOTION_M = 1e-3
 """Less planned motion than this over `PUSH_LOOKAHEAD_FRAMES` is no push (the hands just rest on the face), m."""
+PUSH_TIP_MARGIN = 0.8
+"""The push's force stays below this share of the force that, at the palms' height, tips the object over its leading edge."""
 
 LIFT_RAMP_M = 0.02
 """The hands lift all of a held object's weight once the plan has it this far above where it rests, m (`carried_fraction`)."""
@@ -283,7 +285,9 @@ class AssistedController:
         planned bounding box, and the plan moving the object's centre by at least
         `PUSH_MIN_MOTION_M` over the next `PUSH_LOOKAHEAD_FRAMES` frames. The force is
         horizontal, along that motion, of ``push_safety`` times what slides the object (its weight
-        times its friction with the support combined with the support's). Without it the arms
+        times its friction with the support combined with the support's), but at most
+        `PUSH_TIP_MARGIN` of what would tip it over its leading bottom edge from the palms' height
+        (a tall, thin suitcase pushed high tips before it slides). Without it the arms
         held the hands where the plan had them and nothing more: on push-suitcase seed 0 the
         palms stopped at the suitcase's face and it never moved (docs/closed_loop.md).
         Grasped objects are not pushed (`grasped_object` comes first).
@@ -306,9 +310,19 @@ class AssistedController:
             if gap > PUSH_REACH_M or distance < PUSH_MIN_MOTION_M or gap >= best_gap:
                 continue
             mu = combined_friction(self.frictions[name], self.support_friction)
-            magnitude = self.gains.push_safety * mu * self.masses[name] * G
+            weight = self.masses[name] * G
+            u = np.array([motion[0] / distance, motion[1] / distance, 0.0])
+            half = self.half_extents[name]
+            # Tipping over the leading bottom edge: force x palm height above the bottom against
+            # weight x the half depth along the push (both about that edge, the object upright).
+            depth = float(np.abs(R.T @ u) @ half)
+            bottom = float(c[2] - np.abs(R[2]) @ half)
+            lever = float(np.mean(palms[:, 2])) - bottom
+            magnitude = self.gains.push_safety * mu * weight
+            if lever > 0.0:
+                magnitude = min(magnitude, PUSH_TIP_MARGIN * weight * depth / lever)
             best, best_gap = name, gap
-            best_force = np.array([motion[0] / distance * magnitude, motion[1] / distance * magnitude, 0.0])
+            best_force = u * magnitude
         return (best, best_force) if best is not None else none
 
     def __call__(self, ref: Reference, k: int, objects: ObjectStates | None = None) -> AssistCommand:

@@ -153,11 +153,22 @@ def test_palms_on_a_face_the_plan_moves_push_it_with_what_its_friction_needs() -
     ref = _pushed_reference((x0, float(mid[1])), (x0 + 0.3, float(mid[1])))
     cmd = controller(ref, 5)
     assert cmd.pushed == "box" and cmd.grasped is None and np.all(cmd.squeeze == 0)
-    need = AssistGains().push_safety * combined_friction(0.8, 0.5) * 2.0 * 9.81
+    # What slides it, and what would tip it over its leading bottom edge (the box's bottom at z = 0,
+    # 0.15 m of half depth along x) from the palms' height: the force is the smaller, with margins.
+    from oc_drake.assist import PUSH_TIP_MARGIN
+
+    slide = AssistGains().push_safety * combined_friction(0.8, 0.5) * 2.0 * 9.81
+    tip = PUSH_TIP_MARGIN * 2.0 * 9.81 * 0.15 / float(mid[2])
+    assert tip < slide  # palms at the standing robot's hip height push a 0.6 m box high: tipping binds
+    need = tip
     assert np.allclose(cmd.push_force, [need, 0.0, 0.0], atol=1e-9)
+    slippery = AssistedController({"box": 2.0}, {"box": 0.8}, half_extents=BOX_HALF, support_friction=0.05)(ref, 5)
+    low = AssistGains().push_safety * combined_friction(0.8, 0.05) * 2.0 * 9.81
+    assert low < tip and np.allclose(slippery.push_force, [low, 0.0, 0.0], atol=1e-9)  # on ice the friction binds
     # Along the planned motion: a push toward -y gets a force toward -y.
     sideways = controller(_pushed_reference((x0, float(mid[1])), (x0, float(mid[1]) - 0.3)), 5)
-    assert sideways.pushed == "box" and sideways.push_force[1] == pytest.approx(-need) and abs(sideways.push_force[0]) < 1e-9
+    need_y = min(slide, tip * 0.2 / 0.15)  # 0.2 m of half depth along y
+    assert sideways.pushed == "box" and sideways.push_force[1] == pytest.approx(-need_y) and abs(sideways.push_force[0]) < 1e-9
     # The push changes the arms' feedforward (the reaction on the palms), not the plan.
     off = AssistedController({"box": 2.0}, {"box": 0.8}, AssistGains(push_safety=0.0), half_extents=BOX_HALF)(ref, 5)
     assert off.pushed is None and np.all(off.push_force == 0)

@@ -266,14 +266,31 @@ class PushAnchor:
         return heading(self.direction)
 
 
-def push_anchor(obj: ObjectGeometry, goal_xy: FloatArray, *, skill: str) -> PushAnchor:
-    """The face to push ``obj`` toward ``goal_xy`` and where hands and stance go."""
+PUSH_MIN_HAND_HEIGHT = 0.35
+"""The lowest the palms push at, m above the floor (a deeper crouch leaves the legs no reach to walk)."""
+PUSH_TIP_SAFETY = 1.6
+"""The palms push no higher than where this many times the force that slides the object would tip it (`push_anchor`)."""
+
+
+def push_anchor(obj: ObjectGeometry, goal_xy: FloatArray, *, skill: str, sliding_friction: float | None = None) -> PushAnchor:
+    """The face to push ``obj`` toward ``goal_xy`` and where hands and stance go.
+
+    The palms go 70 % of the way up the face, but no higher than where a push of `PUSH_TIP_SAFETY`
+    times what slides the object (its weight times ``sliding_friction``, the combined coefficient
+    with its support, when given) would tip it over its leading bottom edge: ``force x height``
+    against ``weight x half depth``. Pushed at 0.5 m along its 0.32 m depth, a suitcase at a
+    combined friction of 0.32 tipped over (push-suitcase seed 103). Never below
+    `PUSH_MIN_HAND_HEIGHT`.
+    """
     to_goal = _unit(goal_xy - obj.position[:2])
     candidates = [(float(s * obj.axis(i) @ to_goal), s * obj.axis(i), i) for i in (0, 1) for s in (1.0, -1.0)]
     _, direction, axis = max(candidates, key=lambda c: c[0])
     face = float(obj.half_extents[axis])
     lateral = float(obj.half_extents[1 - axis])
-    hand_height = float(np.clip(obj.bottom + 0.7 * obj.height, 0.35, 0.95))
+    hand_height = obj.bottom + 0.7 * obj.height
+    if sliding_friction is not None and sliding_friction > 0.0:
+        hand_height = min(hand_height, obj.bottom + face / (PUSH_TIP_SAFETY * sliding_friction))
+    hand_height = float(np.clip(hand_height, PUSH_MIN_HAND_HEIGHT, 0.95))
     if hand_height > obj.bottom + obj.height - 0.03:
         raise PlanningError(f"{skill}: the {obj.height:.2f} m object is too low to push with the hands")
     side = np.array([-direction[1], direction[0]])

@@ -440,17 +440,23 @@ class SkillPhases:
         """
         phases: list[Phase] = []
         current, geometry = start, obj
+        spec = self.scene.object(goal.object)
+        mu, floor = spec.mu, self.scene.floor.friction
+        sliding = 2.0 * mu * floor / (mu + floor) if mu + floor > 0 else 0.0  # Drake's combination of the two
         for leg_target in push_legs(geometry, np.asarray(goal.position[:2], dtype=float)):
-            leg = self._push_leg(current, geometry, leg_target, goal.skill)
+            leg = self._push_leg(current, geometry, leg_target, goal.skill, sliding)
             phases += leg
             current = leg[-1].end
             geometry = replace(geometry, position=np.asarray(current.object_poses[0, :3], dtype=float))
         return phases
 
-    def _push_leg(self, start: Keyframe, obj: ObjectGeometry, target: FloatArray, skill: str) -> list[Phase]:
-        """One straight push of ``obj`` to ``target`` (x, y) from the face `push_anchor` picks, then the release."""
+    def _push_leg(self, start: Keyframe, obj: ObjectGeometry, target: FloatArray, skill: str, sliding: float) -> list[Phase]:
+        """One straight push of ``obj`` to ``target`` (x, y) from the face `push_anchor` picks, then the release.
+
+        ``sliding``: the friction coefficient between the object and the floor (for the palms' height).
+        """
         kf = self.keyframes
-        anchor = push_anchor(obj, target, skill=skill)
+        anchor = push_anchor(obj, target, skill=skill, sliding_friction=sliding)
         yaw = anchor.yaw
         move = target - obj.position[:2]
         if float(move @ anchor.direction) <= 0.0:
