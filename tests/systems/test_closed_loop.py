@@ -177,6 +177,48 @@ def test_carry_box_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 4])
+def test_push_suitcase_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path):
+    """Seed 0 plans two legs (sideways, then along the best face's normal), seed 4 one straight push."""
+    from oc_drake.planning.anchors import ObjectGeometry, push_legs
+
+    scene, task = _task("push-suitcase", seed)
+    stage = task.stages[0]
+    obj = scene.object(stage.object)
+    geometry = ObjectGeometry.from_pose(
+        obj.kind, np.array([*obj.pose.position, *obj.pose.quaternion]), np.array(obj.half_extents)
+    )
+    assert len(push_legs(geometry, np.array(stage.target.position_xy))) == {0: 2, 4: 1}[seed]
+    summary = run_task(scene, task, executor="assisted", out_dir=tmp_path, seed=seed, max_time_s=200.0, progress=False)
+    parts = ("final_object_error_m", "objects_at_rest", "robot_upright", "replans", "events")
+    assert summary["success"], {k: summary[k] for k in parts}
+    assert summary["final_object_error_m"] < 0.1 and summary["robot_upright"]
+    # The suitcase stayed upright and kept its heading within 0.1 rad (a push never turns it).
+    log = read_run_log(tmp_path / "log.mcap")
+    i = log.objects.names.index(stage.object)
+    from oc_drake.spatial import relative_yaw
+
+    q = log.objects.poses[:, i, 3:]
+    assert np.all(np.abs(relative_yaw(q, q[:1])) < 0.1)
+    assert np.all(np.abs(log.objects.poses[:, i, 2] - obj.pose.position[2]) < 0.02)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
+def test_push_stack_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path):
+    """The chaining task: push the suitcase to its region, then carry the small box onto it."""
+    from oc_drake.tasks.chains import chain_scenario
+
+    scene, task = chain_scenario("push-stack", seed)
+    summary = run_task(scene, task, executor="assisted", out_dir=tmp_path, seed=seed, max_time_s=400.0, progress=False)
+    parts = ("final_object_error_m", "objects_at_rest", "robot_upright", "replans", "events")
+    assert summary["success"] and summary["stages_complete"], {k: summary[k] for k in parts}
+    texts = [text for _, text in summary["events"]]
+    assert any("stage 0 (push-suitcase" in t for t in texts) and any("stage 1 (carry-box" in t for t in texts)
+    assert texts[-1] == "task complete"
+
+
+@pytest.mark.slow
 def test_a_box_dropped_in_physics_is_picked_up_again_and_the_carry_succeeds(tmp_path):
     """``--disturb drop`` with the assisted executor: the monitor requests a replan, the robot re-approaches, success."""
     scene, task = _task("carry-box", 0)
