@@ -199,7 +199,10 @@ def test_walks_go_one_to_three_metres_and_start_at_a_random_frame():
 def test_the_kinematic_track_has_the_assisted_controllers_pelvis_targets(small_library):
     _, entries = _group(small_library, "carry-box")
     entry = entries[0]
-    controller = AssistedController({"box": entry.scene.object("box").mass}, {"box": entry.scene.object("box").mu})
+    box = entry.scene.object("box")
+    controller = AssistedController(
+        {"box": box.mass}, {"box": box.mu}, half_extents={"box": box.half_extents}, support_friction=entry.scene.floor.friction
+    )
     reference = entry.reference.cut(300)
     full = ReferenceTrack.of(reference, controller)
     kinematic = ReferenceTrack.kinematic(reference)

@@ -204,7 +204,9 @@ def test_residual_targets_at_zero_action_are_the_assisted_controllers(spec, msce
     env.step(torch.zeros(2, 29))
     reference = StandSource(spec).episode(0, np.random.default_rng(0)).reference
     box = spec.object("box")
-    command = AssistedController({"box": box.mass}, {"box": box.mu})(reference, 0)
+    command = AssistedController(
+        {"box": box.mass}, {"box": box.mu}, half_extents={"box": box.half_extents}, support_friction=spec.floor.friction
+    )(reference, 0)
     np.testing.assert_allclose(seen[0], np.tile(command.joint_targets, (2, 1)), atol=1e-12)
     assert np.abs(command.feedforward).max() > 1.0  # the feedforward is not trivially zero
 
@@ -259,7 +261,9 @@ def test_constant_track_equals_the_per_frame_track_of_a_hold(spec):
 
     episode = StandSource(spec, duration_s=0.06).episode(0, np.random.default_rng(0))
     box = spec.object("box")
-    controller = AssistedController({"box": box.mass}, {"box": box.mu})
+    controller = AssistedController(
+        {"box": box.mass}, {"box": box.mu}, half_extents={"box": box.half_extents}, support_friction=spec.floor.friction
+    )
     per_frame = ReferenceTrack.of(episode.reference, controller)
     assert per_frame.feedforward.shape == (4, 29) and per_frame.pelvis_targets.shape == (4, 13)
     np.testing.assert_allclose(episode.track.feedforward, per_frame.feedforward, atol=1e-12)
