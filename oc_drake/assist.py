@@ -172,6 +172,9 @@ PUSH_MIN_MOTION_M = 1e-3
 PUSH_TIP_MARGIN = 0.8
 """The push's force stays below this share of the force that, at the palms' height, tips the object over its leading edge."""
 
+SOLE_TOE_POINT = np.array([0.13, 0.0, g1.SOLE_Z + 0.01])
+"""The front of the sole's toe capsules in the ankle-roll frame, m (`g1`'s sole primitives: to x 0.12, radius 0.01)."""
+
 LIFT_RAMP_M = 0.02
 """The hands lift all of a held object's weight once the plan has it this far above where it rests, m (`carried_fraction`)."""
 
@@ -292,9 +295,26 @@ class AssistedController:
         palms stopped at the suitcase's face and it never moved (docs/closed_loop.md).
         Grasped objects are not pushed (`grasped_object` comes first).
         """
+        if not (ref.contacts[k, 0] and ref.contacts[k, 1]):
+            return None, np.zeros(3)
+        return self._push_on(ref, k, palms)
+
+    def foot_pushed_object(self, ref: Reference, k: int, toe: FloatArray) -> tuple[str | None, FloatArray]:
+        """The object the planned right toe pushes at frame ``k`` (slide-box) and the force on it (world, N).
+
+        The same test and force as `pushed_object`, for the right foot's contact on and its toe
+        point (``toe``, (3,)) at the object's box.
+        """
+        if not ref.contacts[k, 3]:
+            return None, np.zeros(3)
+        return self._push_on(ref, k, np.asarray(toe, dtype=float)[None])
+
+    def _push_on(self, ref: Reference, k: int, points: FloatArray) -> tuple[str | None, FloatArray]:
+        """The object that ``points`` ((P, 3), all within reach of it) push at frame ``k``, and the force."""
         none = (None, np.zeros(3))
-        if self.gains.push_safety == 0.0 or not (ref.contacts[k, 0] and ref.contacts[k, 1]):
+        if self.gains.push_safety == 0.0:
             return none
+        palms = points
         ahead = min(k + PUSH_LOOKAHEAD_FRAMES, ref.num_frames - 1)
         best, best_gap, best_force = None, np.inf, np.zeros(3)
         for i, name in enumerate(ref.object_names):
@@ -302,7 +322,7 @@ class AssistedController:
                 continue
             c = ref.object_poses[k, i, :3]
             R = quat_to_rotation(ref.object_poses[k, i, 3:])
-            local = (palms - c) @ R  # (2, 3) the palms in the object's frame
+            local = (palms - c) @ R  # (P, 3) the points in the object's frame
             outside = np.maximum(np.abs(local) - self.half_extents[name], 0.0)
             gap = float(np.max(np.linalg.norm(outside, axis=1)))
             motion = ref.object_poses[ahead, i, :2] - c[:2]
@@ -371,6 +391,11 @@ class AssistedController:
                 # The object's reaction on each palm: half the push, backwards.
                 forces.append((1, palms[0], -push_force / 2.0))
                 forces.append((2, palms[1], -push_force / 2.0))
+            else:
+                toe = pose.tracked_p[4] + pose.tracked_R[4] @ SOLE_TOE_POINT
+                pushed, push_force = self.foot_pushed_object(ref, k, toe)
+                if pushed is not None:
+                    forces.append((4, toe, -push_force))  # the object's reaction on the right toe
         forces.extend(self._feet_forces(ref, k, pose, carried))
         tau = static_torques(pose, forces, torques)
         targets = q_plan + tau / g1.KP

@@ -54,6 +54,12 @@ FloatArray = NDArray[np.float64]
 
 CARRY_PALM_HEIGHT = 0.85
 """Palm height while carrying, m."""
+SLIDE_STROKE = 0.15
+"""The longest push of one slide stroke (the right foot, lifted), m."""
+SLIDE_PELVIS_DROP = 0.045
+"""How much lower the pelvis stands while sliding, m: at standing height the right leg, over the left foot, fell 1 to 2 cm short of the box; 6 cm lower the left foot could not swing behind."""
+SLIDE_FOOT_LIFT = 0.02
+"""How far the pushing foot's sole stays above the floor during a stroke, m (its toe still on the box's face)."""
 LIFT_CLEARANCE = 0.10
 """Minimum rise of a lifted object above where it was, m."""
 HANDS_AT_OBJECT = 0.1
@@ -517,7 +523,15 @@ class SkillPhases:
     # Foot skills: slide-box, kick-ball
 
     def slide(self, start: Keyframe, obj: ObjectGeometry, goal: Goal) -> list[Phase]:
-        """slide-box: approach, then the right foot on the box, pushed on in steps of at most 0.15 m."""
+        """slide-box: approach, then the right foot pushes the box on in strokes of at most `SLIDE_STROKE` m.
+
+        Each stroke: the weight onto the left foot, the right foot lifted `SLIDE_FOOT_LIFT` off the
+        floor (its toe still on the box's face), pushed on with the box, put down; the weight onto
+        the right foot, and the left foot stepped up after it (lifted, its flag off). The pushing foot
+        never bears on the floor while it moves: an earlier template dragged both feet along the
+        floor under half the robot's weight each, which friction does not allow, and in physics the
+        box never moved (slide-box seed 100: 1 cm in 90 s, a replan every 8 s).
+        """
         skill = goal.skill
         kf_builder = self.keyframes
         target = np.asarray(goal.position[:2], dtype=float)
@@ -528,31 +542,79 @@ class SkillPhases:
         object_pose = start.object_poses[0]
         phases = self.approach(start, obj, Stance(anchor.stance, yaw))
         current = phases[-1].end if phases else start
-        left, _ = kf_builder.feet(current)
+        left, right = kf_builder.feet(current)
         u = anchor.direction
         side = np.array([-u[1], u[0]])
         distance = float(u @ (target - obj.position[:2]))
         if distance < 0.05:
             raise PlanningError(f"{skill}: the target is not ahead of the box along a slide direction")
-        # Put the right toe on the box face, then push it in steps: right foot slides, left foot follows.
+        both, left_only, right_only = (False, False, True, True), (False, False, True, False), (False, False, False, True)
+        lift = np.array([0.0, 0.0, SLIDE_FOOT_LIFT])
+
+        # Below the standing height, not below where the approach ended: a replan starts from where
+        # physics put the pelvis, often a few cm low already, and lower still the left foot cannot swing behind.
+        pelvis_z = g1.NOMINAL_PELVIS_HEIGHT["knees_bent"] - SLIDE_PELVIS_DROP
+
+        def keyframe(
+            guess: Keyframe,
+            pelvis_xy: FloatArray,
+            right_foot: FloatArray,
+            left_foot: FloatArray,
+            box: FloatArray,
+            *,
+            swing: bool = False,
+        ) -> Keyframe:
+            # A foot in the air need not be flat: the swing apexes, over the other foot, would tilt it up to 0.1 rad.
+            low = replace(guess, pelvis_position=np.array([*guess.pelvis_position[:2], pelvis_z]))
+            return kf_builder.foot_keyframe(
+                low,
+                pelvis_xy,
+                yaw,
+                right_foot,
+                left_foot,
+                skill=skill,
+                phase="slide",
+                object_pose=box,
+                tolerance=(0.005, 0.15 if swing else 0.02),
+            )
+
+        # The right toe onto the box's face: weight on the left foot, the right foot lifted across.
         contact = anchor.contact_point.copy()
-        pelvis_xy = (left[:2] + contact[:2]) / 2
-        kf = kf_builder.foot_keyframe(current, pelvis_xy, yaw, contact, left, skill=skill, phase="slide", object_pose=object_pose)
-        phases.append(Phase("slide", kf, (False, False, True, True)))
-        steps = max(1, math.ceil(distance / 0.15))
-        step = distance / steps
         box = object_pose.copy()
+        # (The end of the approach: the slide's right foot is on the box throughout.)
+        kf = keyframe(current, left[:2], right, left, box)
+        phases.append(Phase("approach", kf, both))
+        kf = keyframe(kf, left[:2], (right + contact) / 2 + 2 * lift, left, box, swing=True)
+        phases.append(Phase("approach", kf, left_only))
+        kf = keyframe(kf, left[:2], contact, left, box)
+        phases.append(Phase("approach", kf, both))
+        steps = max(1, math.ceil(distance / SLIDE_STROKE))
+        step = distance / steps
         for _ in range(steps):
+            # The stroke: the weight over the left foot, the right foot lifted and pushed on with the box.
+            kf = keyframe(kf, left[:2], contact + lift, left, box)
+            phases.append(Phase("slide", kf, both, duration_s=0.3))
             contact = contact + np.array([*(u * step), 0.0])
             box = box.copy()
             box[:2] += u * step
-            pelvis_xy = (left[:2] + contact[:2]) / 2
-            kf = kf_builder.foot_keyframe(kf, pelvis_xy, yaw, contact, left, skill=skill, phase="slide", object_pose=box)
-            phases.append(Phase("slide", kf, (False, False, True, True), duration_s=0.5))
-            left = np.array([*(contact[:2] + side * self.config.step_limits.stance_width - u * 0.12), ankle_z])
-            pelvis_xy = (left[:2] + contact[:2]) / 2
-            kf = kf_builder.foot_keyframe(kf, pelvis_xy, yaw, contact, left, skill=skill, phase="slide", object_pose=box)
-            phases.append(Phase("slide", kf, (False, False, True, True), duration_s=0.4))
+            kf = keyframe(kf, left[:2], contact + lift, left, box)
+            phases.append(Phase("slide", kf, both, duration_s=0.8))
+            kf = keyframe(kf, left[:2], contact, left, box)
+            phases.append(Phase("slide", kf, both, duration_s=0.3))
+            # The left foot steps up: the weight onto the right foot, a swing, the weight back.
+            new_left = np.array([*(contact[:2] + side * self.config.step_limits.stance_width - u * 0.12), ankle_z])
+            kf = keyframe(kf, contact[:2], contact, left, box)
+            phases.append(Phase("slide", kf, both))
+            kf = keyframe(kf, contact[:2], contact, (left + new_left) / 2 + 2 * lift, box, swing=True)
+            phases.append(Phase("slide", kf, right_only))
+            left = new_left
+            kf = keyframe(kf, contact[:2], contact, left, box)
+            phases.append(Phase("slide", kf, both))
+            kf = keyframe(kf, left[:2], contact, left, box)
+            phases.append(Phase("slide", kf, both))
+        # Stand between the feet.
+        kf = keyframe(kf, (left[:2] + contact[:2]) / 2, contact, left, box)
+        phases.append(Phase("slide", kf, both))
         return phases
 
     def kick(self, start: Keyframe, obj: ObjectGeometry, goal: Goal) -> list[Phase]:
