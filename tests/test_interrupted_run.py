@@ -53,19 +53,31 @@ def _start_run(out: Path) -> tuple[subprocess.Popen[bytes], Path]:
     return process, output
 
 
+def _holds_a_robot_message(log: Path) -> bool:
+    """Whether ``log``, read as it is now, gives at least one ``/robot/state`` message (a chunk reached the file)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            return len(read_run_log(log).robot.time) > 0
+        except Exception:  # noqa: BLE001 - a file caught in the middle of its first write
+            return False
+
+
 def _wait_until_the_log_grows(process: subprocess.Popen[bytes], log: Path, output: Path) -> None:
-    """Return once ``log`` exists and has grown past its first size seen (the run is simulating)."""
+    """Return once ``log`` holds a chunk of messages (the run is simulating and writing).
+
+    A file that has merely grown past its first size is not enough: the header and the schemas
+    land before the first chunk, and on a loaded machine a kill that came then left a log with no
+    message in it (the killed-run test failed so once, in a fresh-clone ``make test`` beside four
+    simulations).
+    """
     deadline = time.monotonic() + START_TIMEOUT_S
-    first = None
     while time.monotonic() < deadline:
         if process.poll() is not None:
             pytest.fail(f"the run ended (exit status {process.returncode}) before it was signalled:\n{output.read_text()}")
-        size = log.stat().st_size if log.exists() else None
-        if size is not None and first is None:
-            first = size
-        elif size is not None and first is not None and size > first:
+        if log.exists() and log.stat().st_size > 0 and _holds_a_robot_message(log):
             return
-        time.sleep(0.01)
+        time.sleep(0.05)
     process.kill()
     pytest.fail(f"{log} did not grow within {START_TIMEOUT_S} s")
 
