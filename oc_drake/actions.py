@@ -39,6 +39,11 @@ REFERENCE_MODES: tuple[str, ...] = ("residual", "balanced")
 """The modes whose targets are offsets from the reference's joints (and whose observation carries them)."""
 
 
+TARGET_LIMIT_MARGIN = 0.5
+"""`joint_targets` clamps every target to its joint's range widened by this much on each side, rad."""
+_LOWER, _UPPER = g1.joint_limits()
+
+
 def uses_reference(mode: str) -> bool:
     """Whether ``mode``'s targets are offsets from the reference (``residual``, ``balanced``)."""
     return mode in REFERENCE_MODES
@@ -87,6 +92,13 @@ def joint_targets(
 ) -> FloatArray:
     """(..., 29) PD targets of (..., 29) actions in ``mode`` (`absolute_targets` or `residual_targets`).
 
+    The targets are clamped to each joint's range widened by `TARGET_LIMIT_MARGIN`: within it a
+    target beyond the range still presses the joint against its stop (a feedforward carried as an
+    offset does that), beyond it a target only adds stiffness the actuator cannot have. Unclamped,
+    the balance prior of a fallen robot (its pelvis a metre from the reference) asked for up to
+    70 rad, and the Drake plant diverged until its desired-state input held NaN (walk-to seed 2001,
+    cpu-loco-bal-spread iteration 2700, docs/training.md).
+
     Args:
         action: (..., 29) the policy's action.
         mode: ``absolute``, ``residual`` or ``balanced``.
@@ -95,12 +107,14 @@ def joint_targets(
             added (`oc_drake.standing.balance_torques`).
     """
     if mode == "absolute":
-        return absolute_targets(action)
-    if mode in REFERENCE_MODES:
+        targets = absolute_targets(action)
+    elif mode in REFERENCE_MODES:
         if reference_positions is None or feedforward is None:
             raise ValueError(f"mode {mode!r}: needs reference_positions and feedforward")
-        return residual_targets(action, reference_positions, feedforward)
-    raise ValueError(f"mode: expected one of {', '.join(ACTION_MODES)}, got {mode!r}")
+        targets = residual_targets(action, reference_positions, feedforward)
+    else:
+        raise ValueError(f"mode: expected one of {', '.join(ACTION_MODES)}, got {mode!r}")
+    return np.clip(targets, _LOWER - TARGET_LIMIT_MARGIN, _UPPER + TARGET_LIMIT_MARGIN)
 
 
 def active_object_pose(objects: ObjectStates, active: str | None, half_extents: Mapping[str, ArrayLike]) -> ObjectPose:

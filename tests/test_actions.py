@@ -118,3 +118,20 @@ def test_the_actions_core_imports_no_simulator() -> None:
     code = "import sys, oc_drake.actions\nprint(','.join(m for m in ('pydrake', 'mujoco', 'torch') if m in sys.modules))"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.strip() == ""
+
+
+def test_targets_are_clamped_to_the_joint_ranges_widened_by_the_margin():
+    from oc_drake.actions import TARGET_LIMIT_MARGIN, joint_targets
+
+    lower, upper = g1.joint_limits()
+    q = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
+    # A fallen robot's balance prior: feedforward torques far beyond anything the joints can take.
+    huge = np.tile(g1.KP * 70.0, (2, 1)) * np.array([[1.0], [-1.0]])
+    for mode in ("residual", "balanced"):
+        t = joint_targets(np.zeros((2, 29)), mode, reference_positions=np.tile(q, (2, 1)), feedforward=huge)
+        np.testing.assert_allclose(t[0], upper + TARGET_LIMIT_MARGIN)
+        np.testing.assert_allclose(t[1], lower - TARGET_LIMIT_MARGIN)
+    np.testing.assert_allclose(joint_targets(np.full(29, 1e6), "absolute"), upper + TARGET_LIMIT_MARGIN)
+    # Within the ranges nothing changes.
+    small = joint_targets(np.full(29, 0.1), "residual", reference_positions=q, feedforward=np.zeros(29))
+    np.testing.assert_allclose(small, q + g1.ACTION_SCALE * 0.1)
