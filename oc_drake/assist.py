@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from oc_drake.models import g1
+from oc_drake.models.objects import combined_friction
 from oc_drake.models.scene import FloorSpec
 from oc_drake.reference import Reference
 from oc_drake.spatial import (
@@ -202,11 +203,6 @@ def _clip_norm(v: FloatArray, bound: float) -> FloatArray:
     return v * (bound / n) if n > bound else v
 
 
-def combined_friction(a: float, b: float) -> float:
-    """Drake's combination of two Coulomb coefficients, ``2ab / (a + b)``."""
-    return 2.0 * a * b / (a + b) if a + b > 0 else 0.0
-
-
 class AssistedController:
     """The assisted executor's core: a reference frame and the measured state in, an `AssistCommand` out.
 
@@ -314,7 +310,6 @@ class AssistedController:
         none = (None, np.zeros(3))
         if self.gains.push_safety == 0.0:
             return none
-        palms = points
         ahead = min(k + PUSH_LOOKAHEAD_FRAMES, ref.num_frames - 1)
         best, best_gap, best_force = None, np.inf, np.zeros(3)
         for i, name in enumerate(ref.object_names):
@@ -322,7 +317,7 @@ class AssistedController:
                 continue
             c = ref.object_poses[k, i, :3]
             R = quat_to_rotation(ref.object_poses[k, i, 3:])
-            local = (palms - c) @ R  # (P, 3) the points in the object's frame
+            local = (points - c) @ R  # (P, 3) the points in the object's frame
             outside = np.maximum(np.abs(local) - self.half_extents[name], 0.0)
             gap = float(np.max(np.linalg.norm(outside, axis=1)))
             motion = ref.object_poses[ahead, i, :2] - c[:2]
@@ -337,7 +332,7 @@ class AssistedController:
             # weight x the half depth along the push (both about that edge, the object upright).
             depth = float(np.abs(R.T @ u) @ half)
             bottom = float(c[2] - np.abs(R[2]) @ half)
-            lever = float(np.mean(palms[:, 2])) - bottom
+            lever = float(np.mean(points[:, 2])) - bottom
             magnitude = self.gains.push_safety * mu * weight
             if lever > 0.0:
                 magnitude = min(magnitude, PUSH_TIP_MARGIN * weight * depth / lever)

@@ -72,3 +72,8 @@ def half_extents(kind: str, size: tuple[float, ...]) -> tuple[float, float, floa
     if kind == "ball":
         return (size[0], size[0], size[0])
     return (size[0] / 2, size[1] / 2, size[2] / 2)
+
+
+def combined_friction(a: float, b: float) -> float:
+    """Drake's combination of two Coulomb coefficients in contact, ``2ab / (a + b)`` (0 when both are 0)."""
+    return 2.0 * a * b / (a + b) if a + b > 0 else 0.0

@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from oc_drake.errors import PlanningError
 from oc_drake.models import g1
+from oc_drake.models.objects import combined_friction
 from oc_drake.models.scene import SceneSpec
 from oc_drake.planning.anchors import (
     PRE_GRASP_CLEARANCE,
@@ -447,8 +448,7 @@ class SkillPhases:
         phases: list[Phase] = []
         current, geometry = start, obj
         spec = self.scene.object(goal.object)
-        mu, floor = spec.mu, self.scene.floor.friction
-        sliding = 2.0 * mu * floor / (mu + floor) if mu + floor > 0 else 0.0  # Drake's combination of the two
+        sliding = combined_friction(spec.mu, self.scene.floor.friction)
         for leg_target in push_legs(geometry, np.asarray(goal.position[:2], dtype=float)):
             leg = self._push_leg(current, geometry, leg_target, goal.skill, sliding)
             phases += leg
