@@ -38,6 +38,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+from oc_drake.kinematics import sole_points_in_foot
 from oc_drake.models import g1
 from oc_drake.models.objects import combined_friction
 from oc_drake.models.scene import FloorSpec
@@ -173,8 +174,17 @@ PUSH_MIN_MOTION_M = 1e-3
 PUSH_TIP_MARGIN = 0.8
 """The push's force stays below this share of the force that, at the palms' height, tips the object over its leading edge."""
 
+_SOLE_POINTS = sole_points_in_foot()
+
 SOLE_TOE_POINT = np.array([0.13, 0.0, g1.SOLE_Z + 0.01])
 """The front of the sole's toe capsules in the ankle-roll frame, m (`g1`'s sole primitives: to x 0.12, radius 0.01)."""
+
+FOOT_SUPPORT_MAX_HEIGHT_M = 0.01
+"""A foot the plan has in contact carries weight only while its planned sole is at most this far above the floor, m.
+
+A flag on with the sole higher is a contact with an object (the kick's strike, the slide's
+lifted foot) or a foot still coming down (a walk's land phase): the ground pushes on neither.
+"""
 
 LIFT_RAMP_M = 0.02
 """The hands lift all of a held object's weight once the plan has it this far above where it rests, m (`carried_fraction`)."""
@@ -409,8 +419,9 @@ class AssistedController:
         return _clip_norm((g.kp_hold * error - g.kd_hold * rate) * axis, g.max_hold_torque)
 
     def _feet_forces(self, ref: Reference, k: int, pose, carried: float) -> list[tuple[int, FloatArray, FloatArray]]:  # type: ignore[no-untyped-def]
-        """The ground's push on the feet the plan has in contact, under the planned centre of mass."""
-        on = ref.contacts[k, 2:4]
+        """The ground's push on the feet the plan has in contact and on the floor, under the planned centre of mass."""
+        soles = pose.tracked_p[3:5, None, :] + np.einsum("fij,pj->fpi", pose.tracked_R[3:5], _SOLE_POINTS)
+        on = ref.contacts[k, 2:4] & (soles[:, :, 2].min(axis=1) <= FOOT_SUPPORT_MAX_HEIGHT_M)
         if not on.any():
             return []
         com = center_of_mass_of(pose)

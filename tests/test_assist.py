@@ -325,3 +325,33 @@ def test_an_object_carried_from_one_height_to_another_rests_at_both() -> None:
     assert carried_fraction(ref, 0, 0) == 0.0  # on the floor where it was taken
     assert carried_fraction(ref, ref.num_frames - 1, 0) == 0.0  # on the table where it is let go
     assert carried_fraction(ref, int(np.argmax(ref.object_poses[:, 0, 2])), 0) == 1.0
+
+
+def test_a_foot_the_plan_lifts_carries_no_weight_even_with_its_flag_on() -> None:
+    """A foot flag on with the sole off the floor (a kick's strike, the slide's lifted foot) is no support."""
+    from oc_drake.assist import FOOT_SUPPORT_MAX_HEIGHT_M
+    from oc_drake.kinematics import ForwardKinematics, standing_base_height
+    from oc_drake.planning.legs import solve_leg
+
+    q = np.array(g1.NOMINAL_POSES[g1.DEFAULT_POSE], dtype=float)
+    pelvis = np.array([0.0, 0.0, standing_base_height(q)])
+    quat = np.array([1.0, 0.0, 0.0, 0.0])
+    right_foot = ForwardKinematics((g1.RIGHT_FOOT_BODY,))(pelvis, quat, q)[0][0]
+
+    def reference(lift: float, right_flag: bool):  # type: ignore[no-untyped-def]
+        leg = solve_leg("right", pelvis, quat, right_foot + np.array([0.05, 0.0, lift]), np.eye(3), q)
+        kf = Keyframe(pelvis, quat, leg.q, np.zeros((0, 7)))
+        return build_reference(kf, [Phase("strike", kf, (False, False, True, right_flag), duration_s=0.2)], object_names=())
+
+    controller = AssistedController({}, {})
+    right_leg = [
+        g1.JOINT_INDEX[n] for n in g1.JOINT_NAMES if n.startswith("right_") and ("hip" in n or "knee" in n or "ankle" in n)
+    ]
+    lifted_on = controller(reference(0.05, True), 3).feedforward[right_leg]
+    lifted_off = controller(reference(0.05, False), 3).feedforward[right_leg]
+    assert np.allclose(lifted_on, lifted_off)  # 5 cm up: the flag (a contact with the ball) puts no weight on it
+    # On the floor the same flag makes the foot a support: the leg then carries a share of the weight.
+    grounded_on = controller(reference(0.0, True), 3).feedforward[right_leg]
+    grounded_off = controller(reference(0.0, False), 3).feedforward[right_leg]
+    assert np.abs(grounded_on - grounded_off).max() > 5.0
+    assert FOOT_SUPPORT_MAX_HEIGHT_M < 0.05
