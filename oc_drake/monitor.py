@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -61,12 +62,16 @@ class MonitorConfig:
         yaw_weight: m of deviation per rad of yaw error.
         debounce_ticks: consecutive watched failure ticks (50 Hz) needed before a replan is requested.
         watch: ``"contact"``: only the frames `watched_frames` marks; ``"always"``: every frame.
+        headless: the objects whose orientation is not compared (balls: a sphere has no heading,
+            and one kicked in Drake's point contact spins about z in place, which read as a yaw
+            error and replanned every kick-ball phase).
     """
 
     threshold: float = 0.15
     yaw_weight: float = 0.25
     debounce_ticks: int = 3
     watch: Watch = "contact"
+    headless: tuple[str, ...] = ()
 
     def validate(self) -> MonitorConfig:
         """``self`` if every field is valid; else a `ValueError` naming the field and its value."""
@@ -82,10 +87,16 @@ class MonitorConfig:
             raise ValueError(f"MonitorConfig.debounce_ticks: must be an integer >= 1, got {self.debounce_ticks!r}")
         if self.watch not in WATCH_MODES:
             raise ValueError(f"MonitorConfig.watch: must be one of {', '.join(WATCH_MODES)}, got {self.watch!r}")
+        if not (isinstance(self.headless, tuple) and all(isinstance(n, str) for n in self.headless)):
+            raise ValueError(f"MonitorConfig.headless: must be a tuple of object names, got {self.headless!r}")
         return self
 
+    def yaw_weights(self, names: Sequence[str]) -> FloatArray:
+        """(M,) the yaw weight of each of ``names``: `yaw_weight`, or 0 for a `headless` object."""
+        return np.array([0.0 if n in self.headless else float(self.yaw_weight) for n in names])
 
-def object_deviation(observed: ArrayLike, predicted: ArrayLike, yaw_weight: float) -> FloatArray:
+
+def object_deviation(observed: ArrayLike, predicted: ArrayLike, yaw_weight: float | ArrayLike) -> FloatArray:
     """The paper's ``d(x_obs, x_pred)``: position error plus weighted yaw error.
 
     ``d = ||p_obs - p_pred|| + yaw_weight * |yaw error|``, the yaw error being how far the observed
@@ -102,7 +113,8 @@ def object_deviation(observed: ArrayLike, predicted: ArrayLike, yaw_weight: floa
     Args:
         observed: (..., 7) observed poses: position (m) then quaternion (w, x, y, z).
         predicted: (..., 7) predicted poses, same layout; broadcast against ``observed``.
-        yaw_weight: m of deviation per rad of yaw error.
+        yaw_weight: m of deviation per rad of yaw error; an array broadcast against the (...,)
+            deviations gives each object its own (0 for a ball, `MonitorConfig.headless`).
 
     Returns:
         (...,) deviations, m.
@@ -232,7 +244,7 @@ def monitor_step(
     if M == 0:
         return MonitorState(0, 0.0, False)
     k = min(max(int(frame_index), 0), reference.num_frames - 1)
-    deviation = float(np.max(object_deviation(observed, predicted_all[k], config.yaw_weight)))
+    deviation = float(np.max(object_deviation(observed, predicted_all[k], config.yaw_weights(reference.object_names))))
     if config.watch == "always":
         watched = True
     else:

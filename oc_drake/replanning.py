@@ -12,7 +12,10 @@ current `Plan` and the `CfGenStatus` and hands them back at every tick.
   1. the task is done and something undid it: the stage machine's stage is planned again
      (``replan: task undone``), once the retry tick has come;
   2. a plan failed a moment ago: the current plan is kept until ``status.retry_tick``;
-  3. the plan's last frame is reached: the next stage (``next``), or the stand-up (``task complete``);
+  3. the plan's last frame is reached, or the stage is complete mid-plan (its object at rest on
+     its target, every object slower than `SETTLED_SPEED_M_S`, the plan's hands off at this
+     frame: a kicked ball that stops in its region): the next stage (``next``), or the stand-up
+     (``task complete``);
   4. the monitor requests a replan, later than the plan's first tick (``replan: monitor request``);
   5. a phase ends: where the hands are about to let go of the object (the plan's hand flags
      turn off) and the planner judges where it would land (`StagePlanner.lands_off_target`), an
@@ -41,6 +44,8 @@ from oc_drake.plan import Plan
 from oc_drake.reference import Keyframe, Reference, hold_reference
 from oc_drake.state import ObjectStates, RobotSnapshot, RobotState
 
+SETTLED_SPEED_M_S = 0.05
+"""A stage whose object is complete mid-plan ends then only when every object moves slower than this, m/s (`tasks.stages.REST_SPEED_M_S`)."""
 PHASE_CHECK_DEVIATION = 0.05
 """At a phase boundary, an object this far (m-equivalent) from its predicted pose triggers a replan (default)."""
 PHASE_CHECK_YAW_WEIGHT = 0.25
@@ -174,17 +179,25 @@ class Replanner:
         replanning: ``False`` switches online replanning off (the paper's R_succ against its R_succ*):
             triggers 1, 4 and 5 (task undone, monitor request, object off-plan or about to land off
             target at a phase end) are ignored; each stage is still planned when the previous one ends.
+        headless: the objects the phase-boundary check compares by position alone (balls, as
+            `oc_drake.monitor.MonitorConfig.headless`).
 
     Raises:
         ValueError: ``phase_check_deviation`` is not positive and finite.
     """
 
     def __init__(
-        self, *, planner: StagePlanner, phase_check_deviation: float = PHASE_CHECK_DEVIATION, replanning: bool = True
+        self,
+        *,
+        planner: StagePlanner,
+        phase_check_deviation: float = PHASE_CHECK_DEVIATION,
+        replanning: bool = True,
+        headless: Sequence[str] = (),
     ) -> None:
         if not (np.isfinite(phase_check_deviation) and phase_check_deviation > 0):
             raise ValueError(f"phase_check_deviation: must be positive and finite, got {phase_check_deviation!r}")
         self.planner = planner
+        self.headless = frozenset(headless)
         self.phase_check_deviation = float(phase_check_deviation)
         self.replanning = bool(replanning)
 
@@ -239,7 +252,7 @@ class Replanner:
         try:
             if tick < status.retry_tick:
                 pass  # a plan failed a moment ago: keep tracking the current one until the retry tick
-            elif frame >= ref.num_frames - 1:
+            elif frame >= ref.num_frames - 1 or self._settled(ref, frame, objects, status):
                 new, status = self._start_stage(tick, state, objects, status, "next", replan=False)
             elif not self.replanning:
                 status = status if phase == status.last_phase else replace(status, last_phase=phase)
@@ -266,13 +279,28 @@ class Replanner:
             new, status = None, replace(_failed(status, tick, e), last_phase=phase)
         return new, status
 
+    def _settled(self, ref: Reference, frame: int, objects: ObjectStates, status: CfGenStatus) -> bool:
+        """Whether the stage being worked on is complete mid-plan: its object at rest on its target, the hands off it.
+
+        A kicked ball that stops inside its region while the robot walks up for another kick, or
+        before the plan's predicted roll has ended, is done then, not at the plan's end (seen:
+        kick-ball seed 100, the ball at rest 0.16 m from its target for 40 s while the robot walked
+        up to it and kicked it again).
+        """
+        if ref.contacts[frame, :2].any() or not len(objects.names):
+            return False
+        if float(np.max(np.linalg.norm(objects.velocities[:, :3], axis=1))) >= SETTLED_SPEED_M_S:
+            return False
+        return self.planner.current_stage(objects, status.reached) != status.stage
+
     def _off_plan(self, ref: Reference, frame: int, objects: ObjectStates) -> bool:
         """Whether an object of ``ref`` is more than ``phase_check_deviation`` from its pose at ``frame``."""
         if not ref.object_names:
             return False
         predicted = ref.object_poses[frame]
         observed = np.array([objects.pose(n) for n in ref.object_names])
-        deviation = object_deviation(observed, predicted, PHASE_CHECK_YAW_WEIGHT)
+        weights = np.array([0.0 if n in self.headless else PHASE_CHECK_YAW_WEIGHT for n in ref.object_names])
+        deviation = object_deviation(observed, predicted, weights)
         return float(np.max(deviation)) > self.phase_check_deviation
 
     def _refine(

@@ -309,3 +309,19 @@ def test_a_turn_just_over_the_tolerance_starts_the_watch():
     poses[1, 0, 3:] = quat_multiply(q0, yaw_quaternion(5e-4))
     poses[2:, 0, 3:] = quat_multiply(q0, rotation_to_quat(rpy_to_rotation([2e-3, 0.0, 0.0])))  # a tilt counts too
     assert first_watched_frame(replace(ref, object_poses=poses)) == 2
+
+
+def test_a_headless_objects_orientation_is_not_compared():
+    # A ball kicked in Drake's point contact spins about z where it lies: a yaw error of a sphere is no error.
+    start = Keyframe(np.array([0.0, 0.0, 0.757]), yaw_quaternion(0.0), Q0, np.array([_pose(BOX), _pose([0.0, 1.0, 0.1])]))
+    ref = hold_reference(start, 10, contacts=HOLD, object_names=("box", "ball"))
+    spun = np.array([_pose(BOX), _pose([0.0, 1.0, 0.1], 2.0)])
+    cfg = MonitorConfig(debounce_ticks=1)
+    assert monitor_step(cfg, MonitorState(), ref, 2, spun).deviation == pytest.approx(0.5, abs=1e-12)
+    headless = replace(cfg, headless=("ball",))
+    assert monitor_step(headless, MonitorState(), ref, 2, spun).deviation == pytest.approx(0.0, abs=1e-12)
+    turned_box = np.array([_pose(BOX, 2.0), _pose([0.0, 1.0, 0.1])])  # the box's heading still counts
+    assert monitor_step(headless, MonitorState(), ref, 2, turned_box).deviation == pytest.approx(0.5, abs=1e-12)
+    np.testing.assert_allclose(headless.yaw_weights(("box", "ball")), [0.25, 0.0])
+    with pytest.raises(ValueError, match="MonitorConfig.headless"):
+        MonitorConfig(headless=["ball"]).validate()  # type: ignore[arg-type]

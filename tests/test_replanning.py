@@ -485,3 +485,19 @@ def test_with_replanning_off_only_the_stage_machine_plans(fake):
     # A task undone after the end is left undone.
     fake.current = 0
     assert core.step(5 * FRAMES, new, done, SNAPSHOT, _objects(), False) == (None, done)
+
+
+def test_a_stage_complete_mid_plan_ends_when_its_objects_rest_and_the_hands_are_off(started, fake, placing):
+    core, plan, status = started
+    fake.current = 1  # the stage machine says stage 0 is done (a kicked ball stopped in its region)
+    new, after = core.step(3, plan, status, SNAPSHOT, _objects(), False)
+    assert new is not None and new.reference.stage[0] == 1 and after.events[-1] == (3, "next: stage 1 (push-box box)")
+    # ... not while an object still moves (it may roll out of the region again) ...
+    rolling = _objects()
+    moving = ObjectStates(rolling.names, rolling.poses, np.tile([0.2, 0.0, 0.0, 0.0, 0.0, 0.0], (2, 1)))
+    new, after = core.step(3, plan, status, SNAPSHOT, moving, False)
+    assert new is None and after == status
+    # ... nor while the plan's hands are on it (a box being put down on its target is let go first).
+    holding_core, holding_plan, holding_status = placing
+    new, _ = holding_core.step(2, holding_plan, holding_status, SNAPSHOT, _objects(), False)
+    assert new is None

@@ -56,7 +56,10 @@ class CfGenSystem(LeafSystem):
         self, *, planner: TaskPlanner, phase_check_deviation: float = PHASE_CHECK_DEVIATION, replanning: bool = True
     ) -> None:
         super().__init__()
-        self._replanner = Replanner(planner=planner, phase_check_deviation=phase_check_deviation, replanning=replanning)
+        balls = tuple(o.name for o in planner.scene.objects if o.kind == "ball")
+        self._replanner = Replanner(
+            planner=planner, phase_check_deviation=phase_check_deviation, replanning=replanning, headless=balls
+        )
         self.robot_input = self.DeclareAbstractInputPort("robot", AbstractValue.Make(None))
         self.objects_input = self.DeclareAbstractInputPort("objects", AbstractValue.Make(None))
         self.replan_request_input = self.DeclareVectorInputPort("replan_request", 1)

@@ -13,7 +13,7 @@ alone: `oc_drake.planning.walk.LocomotionPlanner`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import cast
 
@@ -119,7 +119,10 @@ def _add_planning(  # type: ignore[no-untyped-def]
     cf.set_name("cf_gen")
     sampler = builder.AddSystem(ContactFlowSampler())
     sampler.set_name("contact_flow_sampler")
-    mon = builder.AddSystem(FailureMonitorSystem(config=monitor))
+    # The balls' orientation is never compared (`MonitorConfig.headless`).
+    balls = tuple(o.name for o in scene.objects if o.kind == "ball")
+    base = monitor if monitor is not None else MonitorConfig()
+    mon = builder.AddSystem(FailureMonitorSystem(config=replace(base, headless=tuple(dict.fromkeys((*base.headless, *balls))))))
     mon.set_name("failure_monitor")
     builder.Connect(robot_port, cf.robot_input)
     builder.Connect(objects_port, cf.objects_input)
