@@ -104,12 +104,16 @@ class Phase:
         end: the keyframe the phase ends at.
         contacts: (4,) flags held during the phase (left hand, right hand, left foot, right foot).
         duration_s: ``None`` to time the phase with ruckig; else at least this long (s).
+        time_scale: the phase runs ``time_scale`` times faster than the motion limits allow: ruckig
+            times it under the velocity limits times ``time_scale``, the accelerations times its
+            square and the jerks times its cube (a kick's swing through the ball; 1 elsewhere).
     """
 
     name: str
     end: Keyframe
     contacts: tuple[bool, bool, bool, bool]
     duration_s: float | None = None
+    time_scale: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -459,7 +463,10 @@ def build_reference(
     current = start
     table = _limit_table(limits, m)
     for ph in phases:
-        timing = _time_phase(current, ph.end, table, ph.duration_s, scaling, CONTROL_PERIOD_S)
+        if not (math.isfinite(ph.time_scale) and ph.time_scale > 0):
+            raise InvalidReferenceError(f"phase {ph.name!r}: time_scale must be a positive number, got {ph.time_scale!r}")
+        scaled = table if ph.time_scale == 1.0 else table * (ph.time_scale ** np.arange(1, 4))[:, None]
+        timing = _time_phase(current, ph.end, scaled, ph.duration_s, scaling, CONTROL_PERIOD_S)
         a = timing.alpha
         pp.append(current.pelvis_position + a[:, None] * (ph.end.pelvis_position - current.pelvis_position))
         pq.append(slerp(current.pelvis_quaternion, ph.end.pelvis_quaternion, a))

@@ -199,3 +199,14 @@ def test_a_phase_that_only_turns_an_object_is_timed_by_its_rotation():
         MotionLimits(pelvis_angular_velocity=1.0, pelvis_angular_acceleration=1e6, pelvis_angular_jerk=1e9),
     )
     assert timing.duration_s >= 1.0 - 1e-6  # 1 rad at 1 rad/s
+
+
+def test_a_phase_with_a_time_scale_runs_that_much_faster():
+    """Velocity x s, acceleration x s^2, jerk x s^3: ruckig's time divides by s (a kick's swing)."""
+    limits = MotionLimits()
+    slow = build_reference(_kf(), [Phase("move", _kf(x=0.5), STAND)], limits=limits)
+    fast = build_reference(_kf(), [Phase("move", _kf(x=0.5), STAND, time_scale=3.0)], limits=limits)
+    assert (fast.num_frames - 1) == pytest.approx((slow.num_frames - 1) / 3.0, abs=1.5)
+    np.testing.assert_allclose(fast.pelvis_position[-1], slow.pelvis_position[-1])
+    with pytest.raises(InvalidReferenceError, match="time_scale"):
+        build_reference(_kf(), [Phase("move", _kf(x=0.5), STAND, time_scale=0.0)])

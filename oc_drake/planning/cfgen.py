@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from oc_drake.errors import PlanningError
-from oc_drake.models.scene import SceneSpec
+from oc_drake.models.scene import Pose, SceneSpec
 from oc_drake.planning.anchors import ObjectGeometry
 from oc_drake.planning.goals import (
     SKILLS,
@@ -54,7 +54,7 @@ from oc_drake.planning.goals import (
 )
 from oc_drake.planning.keyframes import KeyframeBuilder
 from oc_drake.planning.locomotion import MAX_WALK_DISTANCE_M
-from oc_drake.planning.skills import SkillPhases
+from oc_drake.planning.skills import SkillPhases, predict_roll
 from oc_drake.planning.supports import check_target_free, support_height
 from oc_drake.reference import Keyframe, Reference, build_reference, hold_reference, transform_reference
 from oc_drake.spatial import quat_multiply, wrap_angle, yaw_of_quat, yaw_quaternion
@@ -191,7 +191,26 @@ class CfGen:
             position=_snap((np.asarray(goal.position[:2], dtype=float) - origin[:2]) @ Rl[:2, :2].T),
             yaw=None if goal.yaw is None else float(_snap(wrap_angle(goal.yaw - yaw))),
         )
-        return transform_reference(fn(local_robot, local_objects, local_goal), yaw, origin)
+        # The static props in the same frame: the skills' support and routing geometry reads them.
+        props = tuple(
+            o
+            if o.movable
+            else replace(
+                o,
+                pose=Pose(
+                    tuple(float(v) for v in _snap((np.asarray(o.pose.position) - origin) @ Rl.T)),  # type: ignore[arg-type]
+                    tuple(float(v) for v in _snap(_canonical(quat_multiply(ql, np.asarray(o.pose.quaternion))))),  # type: ignore[arg-type]
+                ),
+            )  # fmt: skip
+            for o in self.scene.objects
+        )
+        world_skills = self.skills
+        self.skills = SkillPhases(replace(self.scene, objects=props), self.config, self.keyframes)
+        try:
+            local = fn(local_robot, local_objects, local_goal)
+        finally:
+            self.skills = world_skills
+        return transform_reference(local, yaw, origin)
 
     def _plan_local(self, robot: RobotState, objects: ObjectStates, goal: Goal, *, stage: int) -> Reference:
         obj = self._geometry(goal, objects)
@@ -211,7 +230,10 @@ class CfGen:
             phases += self.skills.slide(current, obj, goal)
         else:
             phases += self.skills.kick(current, obj, goal)
-        return build_reference(start, phases, limits=self.config.limits, object_names=(goal.object,), stage=stage)
+        reference = build_reference(start, phases, limits=self.config.limits, object_names=(goal.object,), stage=stage)
+        if goal.skill == "kick-ball":
+            reference = predict_roll(reference, 0, np.asarray(goal.position[:2], dtype=float))
+        return reference
 
     # ------------------------------------------------------------------------------------------
     # Checks

@@ -46,13 +46,37 @@ from oc_drake.planning.goals import HANDS_OFF, HANDS_ON, CfGenConfig, Goal
 from oc_drake.planning.keyframes import KeyframeBuilder
 from oc_drake.planning.landing import box_corners, landing_pose
 from oc_drake.planning.locomotion import Stance, walk_phases
+from oc_drake.planning.routes import prop_footprints, route
 from oc_drake.planning.supports import clear_of_support, support_height, support_under
-from oc_drake.reference import Keyframe, Phase
+from oc_drake.reference import Keyframe, Phase, Reference, time_phase
+from oc_drake.rolling import GRAVITY, ROLLING_RESISTANCE
 from oc_drake.spatial import rotation_to_quat, wrap_angle, yaw_of_quat, yaw_quaternion, yaw_rotation
 from oc_drake.state import RobotState
 
 FloatArray = NDArray[np.float64]
 
+KICK_FOOT_LIFT = 0.08
+"""The kicking ankle's height above its standing height through the swing, m."""
+KICK_BACK_SWING = 0.12
+"""How far behind its stance the kicking foot swings back, m."""
+KICK_FOLLOW_THROUGH = 0.15
+"""How far past the contact the kicking foot swings through, m."""
+KICK_THROUGH_HOLD_S = 0.25
+"""The kicking foot holds its follow-through this long before it comes down, s."""
+KICK_DECELERATION = 5.0 * ROLLING_RESISTANCE * GRAVITY / 7.0
+"""A rolling ball's deceleration under the floor's rolling resistance, m/s^2 (`oc_drake.rolling`)."""
+KICK_SPEED_GAIN = 2.5
+"""The kicked ball's speed over the foot's planned mean speed through the swing.
+
+Measured in the assisted loop (43 kicks, seeds 100 to 108): about 2.5 for swings of up to about
+0.6 m/s (the foot follows the plan and the ball leaves at about 1.6 times its peak speed, the
+impact's restitution), saturating at a ball speed of about 1.5 m/s (the joint servo cannot swing
+the foot faster than about 1 m/s: a kick rolls at most about 3.2 m; farther goals take two).
+"""
+KICK_MIN_SWING_S = 0.2
+"""The swing through the ball takes at least this long, s."""
+KICK_MAX_SWING_S = 1.5
+"""... and at most this long, s."""
 CARRY_PALM_HEIGHT = 0.85
 """Palm height while carrying, m."""
 SLIDE_STROKE = 0.15
@@ -96,6 +120,7 @@ class SkillPhases:
         self.scene = scene
         self.config = config
         self.keyframes = keyframes
+        self._footprints = prop_footprints(scene)
 
     # ------------------------------------------------------------------------------------------
     # Walks
@@ -103,16 +128,31 @@ class SkillPhases:
     def walk(
         self, start: Keyframe, stance: Stance, *, name: str, carried: bool = False, hands: tuple[bool, bool] = (False, False)
     ) -> list[Phase]:
-        """Footsteps from ``start`` to ``stance`` (one phase per step keyframe), the object carried or not."""
-        return walk_phases(
-            start,
-            self.keyframes.feet(start),
-            stance,
-            limits=self.config.step_limits,
-            carried=(carried,),
-            hand_contacts=hands,
-            name=name,
-        )
+        """Footsteps from ``start`` to ``stance`` (one phase per step keyframe), the object carried or not.
+
+        The walk goes around the static props (`routes.route`): through each waypoint, facing the
+        next, then to ``stance``.
+        """
+        feet = self.keyframes.feet(start)
+        p0 = (feet[0][:2] + feet[1][:2]) / 2
+        points = route(p0, np.asarray(stance.position, dtype=float), self._footprints)
+        stances = [
+            Stance(w, heading(nxt - w)) for w, nxt in zip(points, [*points[1:], stance.position][: len(points)], strict=True)
+        ]
+        phases: list[Phase] = []
+        current = start
+        for target in [*stances, stance]:
+            phases += walk_phases(
+                current,
+                self.keyframes.feet(current),
+                target,
+                limits=self.config.step_limits,
+                carried=(carried,),
+                hand_contacts=hands,
+                name=name,
+            )
+            current = phases[-1].end if phases else current
+        return phases
 
     def approach(self, start: Keyframe, obj: ObjectGeometry, stance: Stance, *, name: str = "approach") -> list[Phase]:
         """Walk to ``stance``, around the object through a waypoint when it lies on the straight path."""
@@ -618,12 +658,22 @@ class SkillPhases:
         return phases
 
     def kick(self, start: Keyframe, obj: ObjectGeometry, goal: Goal) -> list[Phase]:
-        """kick-ball: approach, the strike (back swing, contact, follow-through), recover."""
+        """kick-ball: approach, the strike (back swing, then one swing through the ball), recover.
+
+        The right foot swings from `KICK_BACK_SWING` behind its stance, through the ball, to
+        `KICK_FOLLOW_THROUGH` past the contact in one phase, so that it meets the ball at speed
+        (a phase starts and ends at rest: a strike that ended at the contact only pushed the ball).
+        The swing's duration sets the speed: the ball must leave at `kick_speed` of the distance
+        to the goal, and the foot's mean speed over the swing is that over `KICK_SPEED_GAIN`. The
+        ankle stays `KICK_FOOT_LIFT` above its standing height (lower, the toe of a foot pitched
+        a little in physics scrapes the floor and stops). The recover phase lasts the ball's roll;
+        `predict_roll` writes the roll into the plan's object poses.
+        """
         skill = goal.skill
         target = np.asarray(goal.position[:2], dtype=float)
         left0, _ = self.keyframes.feet(start)
         ankle_z = float(left0[2])
-        anchor = kick_anchor(obj, target, foot_height=ankle_z + 0.02)
+        anchor = kick_anchor(obj, target, foot_height=ankle_z + KICK_FOOT_LIFT)
         yaw = anchor.yaw
         u = anchor.direction
         object_pose = start.object_poses[0]
@@ -631,28 +681,60 @@ class SkillPhases:
         current = phases[-1].end if phases else start
         left, right = self.keyframes.feet(current)
         pelvis_xy = current.pelvis_position[:2]
-        back = right + np.array([*(-u * 0.12), 0.05])
-        strike = anchor.contact_point
-        through = strike + np.array([*(u * 0.12), 0.04])
-        object_yaw = float(yaw_of_quat(object_pose[3:]))
-        kfs = []
-        guess = current
-        for name, foot, flags, pose, dur in (
-            ("strike", back, (False, False, True, False), object_pose, 0.3),
-            ("strike", strike, (False, False, True, True), object_pose, 0.15),
-            (
-                "strike",
-                through,
-                (False, False, True, False),
-                _pose(np.array([*(obj.position[:2] + u * 0.3), obj.position[2]]), object_yaw),
-                0.1,
-            ),
-            ("recover", right, (False, False, True, True), _pose(np.array([*target, obj.position[2]]), object_yaw), 0.4),
-        ):
-            kf = self.keyframes.foot_keyframe(guess, pelvis_xy, yaw, foot, left, skill=skill, phase=name, object_pose=pose)
-            kfs.append(Phase(name, kf, flags, duration_s=dur))
-            guess = kf
-        return phases + kfs
+        back = right + np.array([*(-u * KICK_BACK_SWING), KICK_FOOT_LIFT])
+        through = anchor.contact_point + np.array([*(u * KICK_FOLLOW_THROUGH), 0.0])
+        distance = float(np.linalg.norm(target - obj.position[:2]))
+        speed = kick_speed(distance)
+        swing = float(np.linalg.norm((through - back)[:2]))
+        swing_s = float(np.clip(swing * KICK_SPEED_GAIN / speed, KICK_MIN_SWING_S, KICK_MAX_SWING_S))
+        fb = self.keyframes.foot_keyframe
+        wound = fb(current, pelvis_xy, yaw, back, left, skill=skill, phase="strike", object_pose=object_pose)
+        hit = fb(wound, pelvis_xy, yaw, through, left, skill=skill, phase="strike", object_pose=object_pose)
+        down = fb(hit, pelvis_xy, yaw, right, left, skill=skill, phase="recover", object_pose=object_pose)
+        # The swing at the speed the kick needs: ruckig's time under the plan's limits over the time wanted.
+        natural = time_phase(wound, hit, self.config.limits).duration_s
+        scale = max(1.0, natural / swing_s)
+        foot_down = time_phase(hit, down, self.config.limits).duration_s
+        return [
+            *phases,
+            Phase("strike", wound, (False, False, True, False), duration_s=0.4),
+            Phase("strike", hit, (False, False, True, True), duration_s=swing_s, time_scale=scale),
+            # Held there a moment: in physics the foot lags a fast swing and reaches the ball only now.
+            Phase("strike", hit, (False, False, True, True), duration_s=KICK_THROUGH_HOLD_S),
+            Phase("recover", down, (False, False, True, True)),
+            # The ball's roll, as long as it lasts: `predict_roll` writes it over these frames.
+            Phase("recover", down, (False, False, True, True), duration_s=max(0.1, speed / KICK_DECELERATION - foot_down)),
+        ]
+
+
+def kick_speed(distance: float) -> float:
+    """The speed a kicked ball must leave at to roll ``distance`` m and stop (`oc_drake.rolling`), m/s."""
+    return math.sqrt(2.0 * KICK_DECELERATION * max(float(distance), 0.0))
+
+
+def predict_roll(reference: Reference, index: int, target: FloatArray) -> Reference:
+    """``reference`` with object ``index`` rolling to ``target`` ((2,), m) as the rolling model stops a kicked ball.
+
+    From the last frame before the final run of phases with one label (a kick's swing, before its
+    recover) the ball leaves its pose there at `kick_speed` of the distance and decelerates at `KICK_DECELERATION` along the line to the
+    target, resting there once stopped: what the monitor then compares the ball with. Before it,
+    the plan's own (interpolated) poses stay.
+    """
+    poses = reference.object_poses.copy()
+    first = int(np.flatnonzero(reference.phase != reference.phase[-1])[-1]) + 1
+    p0 = poses[first - 1, index, :2].copy()  # where the swing left it, at the swing's last frame
+    offset = np.asarray(target, dtype=float) - p0
+    distance = float(np.linalg.norm(offset))
+    if distance < 1e-9:
+        return reference
+    u = offset / distance
+    v0 = kick_speed(distance)
+    t = (np.arange(first, reference.num_frames) - (first - 1)) * reference.dt
+    t_stop = v0 / KICK_DECELERATION
+    travelled = np.where(t < t_stop, v0 * t - KICK_DECELERATION * t**2 / 2.0, distance)
+    poses[first:, index, :2] = p0 + travelled[:, None] * u
+    poses[first:, index, 3:] = poses[first - 1, index, 3:]
+    return replace(reference, object_poses=poses)
 
 
 def at_object(point: FloatArray, obj: ObjectGeometry) -> bool:

@@ -10,7 +10,9 @@ Completion is defined here, in one place, and in ``docs/tasks.md``:
   rest on any face, `lowest_point`, but on a face: its axis nearest up within 15 degrees of
   vertical), and, when the
   target has a yaw, its heading within 15 degrees of it (a box's heading modulo 90 degrees).
-- push-suitcase, slide-box, kick-ball: the object's centre within the target's radius in x, y.
+- push-suitcase, slide-box: the object's centre within the target's radius in x, y.
+- kick-ball: the same, the ball slower than `REST_SPEED_M_S` (one rolling through the region
+  has not arrived: it may stop beyond it).
 
 Before a carry-box box is let go, `StageMachine.lands_off_target` says whether it would land
 more than `PLACE_PRECISION_M` from its target's centre (`oc_drake.planning.landing`); the replanner
@@ -144,6 +146,10 @@ def stage_complete(scene: SceneSpec, stage: Stage, objects: ObjectStates) -> boo
     pose = objects.pose(stage.object)
     if float(np.linalg.norm(pose[:2] - np.asarray(stage.target.position_xy))) > stage.target.radius:
         return False
+    if stage.skill == "kick-ball":
+        i = objects.names.index(stage.object)
+        if float(np.linalg.norm(objects.velocities[i, :3])) >= REST_SPEED_M_S:
+            return False
     if stage.skill in ("carry-box", "relocate-ball"):
         spec = scene.object(stage.object)
         if abs(lowest_point(pose, spec.half_extents, spec.kind) - support_top(scene, stage, objects)) > REST_TOLERANCE_M:

@@ -376,3 +376,91 @@ def test_a_box_hung_tilted_at_its_place_is_put_down_again_to_land_on_the_target(
     np.testing.assert_allclose(ref.object_poses[-1, 0, :2], landed[:2] + fraction * shift, atol=1e-9)
     feet = np.array([FEET(ref.pelvis_position[k], ref.pelvis_quaternion[k], ref.joint_positions[k])[0] for k in range(place + 1)])
     assert np.abs(feet - feet[0]).max() < 0.006  # joint-space interpolation: a few mm between keyframes
+
+
+def _pelvis_outside(ref: Reference, k: int, footprint) -> float:
+    """How far the pelvis at frame ``k`` lies outside ``footprint`` (negative: inside), m."""
+    local = footprint.R.T @ (ref.pelvis_position[k, :2] - footprint.centre)
+    return float(np.max(np.abs(local) - footprint.half))
+
+
+@pytest.mark.parametrize("robot_yaw", [0.0, 1.2, -2.6])
+def test_a_box_on_a_table_is_grasped_from_outside_the_tables_footprint_whatever_the_robots_heading(robot_yaw):
+    # The skills plan in the robot's frame: the table must be moved into it too (before, the table was
+    # looked up at its world pose with the box's local one, and only a robot at the origin facing +x
+    # stood clear of it).
+    from oc_drake.planning.routes import Footprint
+    from oc_drake.planning.supports import SUPPORT_CLEARANCE
+
+    c, s = np.cos(0.5), np.sin(0.5)
+    table_xy = np.array([1.8, 0.4])
+    box_xy = table_xy - 0.08 * np.array([c, s])  # 0.12 m in from the table's edge toward the robot
+    q = [float(v) for v in yaw_quaternion(0.5)]
+    scene = scene_from_dict(
+        {
+            "robot": {"position": [0.0, 0.0], "yaw": robot_yaw},
+            "objects": [
+                {
+                    "name": "table",
+                    "kind": "table",
+                    "size": [0.7, 0.7, 0.6],
+                    "pose": {"position": [*table_xy, 0.3], "quaternion": q},
+                },
+                {"name": "box", "kind": "box", "size": [0.3, 0.3, 0.3], "pose": {"position": [*box_xy, 0.75], "quaternion": q}},
+            ],
+        }
+    )
+    ref = _plan_scene(scene, Goal("carry-box", "box", np.array([-1.0, 1.0])))
+    footprint = Footprint(table_xy, 0.5, np.array([0.35, 0.35]))
+    grasp = dict(_phase_runs(ref))["crouch_grasp"][-1]
+    assert _pelvis_outside(ref, grasp, footprint) >= SUPPORT_CLEARANCE - 1e-6
+    # And no frame of the plan has the pelvis over the table.
+    assert min(_pelvis_outside(ref, k, footprint) for k in range(ref.num_frames)) > 0.0
+
+
+def test_a_walk_to_a_box_behind_a_table_goes_round_the_table():
+    # Seen in the carry-box eval (seed 5150, episode 0): a box knocked off its table lay behind it; the
+    # straight walk ran into the table and the robot pushed against it for 800 s.
+    from oc_drake.planning.routes import Footprint
+
+    scene = scene_from_dict(
+        {
+            "robot": {"position": [0.0, 0.0], "yaw": 0.3},
+            "objects": [
+                {"name": "table", "kind": "table", "size": [0.7, 0.7, 0.6], "pose": {"position": [1.5, 0.0, 0.3]}},
+                {"name": "box", "kind": "box", "size": [0.3, 0.3, 0.3], "pose": {"position": [2.6, 0.1, 0.15]}},
+            ],
+        }
+    )
+    ref = _plan_scene(scene, Goal("carry-box", "box", np.array([3.5, 1.5])))
+    footprint = Footprint(np.array([1.5, 0.0]), 0.0, np.array([0.35, 0.35]))
+    assert min(_pelvis_outside(ref, k, footprint) for k in range(ref.num_frames)) > 0.1
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_a_kick_swings_through_the_ball_at_speed_and_the_plan_rolls_the_ball_to_the_goal(seed):
+    from oc_drake.planning.skills import KICK_DECELERATION, KICK_SPEED_GAIN, kick_speed
+
+    ref, scene, goal = _plan("kick-ball", seed)
+    runs = _phase_runs(ref)
+    names = [n for n, _ in runs]
+    strike = [frames for n, frames in runs if n == "strike"][0]
+    ball = scene.object(goal.object)
+    start = np.array(ball.pose.position[:2])
+    distance = float(np.linalg.norm(np.asarray(goal.position[:2]) - start))
+    # The ball stays put until the swing is done, then rolls out along the line to the goal and stops on it.
+    rolling = int(np.flatnonzero(np.linalg.norm(ref.object_poses[:, 0, :2] - start, axis=1) > 1e-9)[0])
+    assert rolling > strike[-1] and names[-1] == "recover"
+    np.testing.assert_allclose(ref.object_poses[-1, 0, :2], goal.position[:2], atol=1e-9)
+    speeds = np.linalg.norm(np.diff(ref.object_poses[rolling - 1 :, 0, :2], axis=0), axis=1) / ref.dt
+    assert speeds[0] == pytest.approx(kick_speed(distance), rel=0.05)
+    assert np.all(np.diff(speeds[speeds > 1e-9]) <= 1e-9)  # decelerating
+    assert kick_speed(distance) ** 2 / (2 * KICK_DECELERATION) == pytest.approx(distance)
+    # The right toe sweeps through the ball's back, at about the speed the kick needs.
+    p, _ = FEET(ref.pelvis_position[strike], ref.pelvis_quaternion[strike], ref.joint_positions[strike])
+    toe = p[:, 1, :2] + 0.12 * (np.asarray(goal.position[:2]) - start) / distance
+    along = (toe - start) @ ((np.asarray(goal.position[:2]) - start) / distance)
+    r = float(ball.size[0])
+    assert along.min() < -r < along.max()
+    foot_speed = np.abs(np.diff(along)) / ref.dt
+    assert foot_speed.max() > 0.8 * kick_speed(distance) / KICK_SPEED_GAIN
