@@ -33,6 +33,8 @@ NOMINAL_HEIGHT = standing_base_height(g1.NOMINAL_POSES[g1.DEFAULT_POSE])
 """Pelvis height of the nominal standing pose with the soles on the floor, m."""
 STAND_TOLERANCE = 0.12
 """Largest joint deviation from the nominal pose (rad) that still counts as standing."""
+STAND_MAX_SINK_M = 0.12
+"""A stand-up over feet the nominal height cannot reach may sink the pelvis this far below it, m."""
 STAND_LEG_TOLERANCE = (0.0005, 0.005)
 """Largest (position m, rotation rad) foot miss of a standing keyframe's leg IK before the Drake IK solves it (its own feet box is 0.5 mm, its sole tilt 0.01 rad)."""
 PALMS_CACHE_SIZE = 32
@@ -316,7 +318,23 @@ class KeyframeBuilder:
             stance_xy=mid, yaw=yaw, left_foot=left_foot, right_foot=right_foot, foot_yaw=np.array([yaw, yaw]),
             pelvis_height=(h - 0.02, h + 0.005), pelvis_pitch=(-0.05, 0.05),
         )  # fmt: skip
-        return self.ik.solve(targets, level, skill=skill, phase=phase, object_poses=poses)
+        try:
+            return self.ik.solve(targets, level, skill=skill, phase=phase, object_poses=poses)
+        except PlanningError as error:
+            # Feet that physics left wide apart or far out of line (after a stumble): stand lower
+            # over them, the legs from the leg IK at heights down to `STAND_MAX_SINK_M` below the
+            # nominal one (seen in the carry-box eval: 20 stand-ups in a row missed by 1.3 cm, then
+            # the give-up). The next walk brings the feet back under the hips.
+            for sink in np.arange(0.03, STAND_MAX_SINK_M + 1e-9, 0.01):
+                lower = replace(level, pelvis_position=np.array([*mid, h - sink]))
+                try:
+                    return self.foot_keyframe(
+                        lower, mid, yaw, right_foot, left_foot, skill=skill, phase=phase, object_pose=poses[0],
+                        tolerance=STAND_LEG_TOLERANCE,
+                    )  # fmt: skip
+                except PlanningError:
+                    continue
+            raise error
 
     def standing_phases(self, start: Keyframe) -> list[Phase]:
         """A ``stand`` phase when the robot is not in its nominal standing posture."""

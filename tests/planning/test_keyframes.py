@@ -165,3 +165,21 @@ def test_the_nominal_posture_is_the_last_resort_even_when_its_palms_are_nearest(
     anchor = builder.anchor_at_palms(_standing(), 0.0)
     builder.hands_keyframe(crouch, 0.0, anchor, skill="test", phase="lift", object_pose=np.zeros(7), upright=True)
     assert np.array_equal(tried[0], crouch.joint_positions)
+
+
+def test_standing_up_over_feet_far_apart_sinks_the_pelvis(builder):
+    # One foot 0.3 m ahead of the pelvis, the other 0.3 m behind (a stumble's long stance): at the
+    # nominal height, and 2 cm below it, the legs cannot reach both; the stand-up sinks the pelvis (at
+    # most STAND_MAX_SINK_M) rather than failing.
+    pelvis = np.array([0.0, 0.0, NOMINAL_HEIGHT - 0.08])
+    quat = yaw_quaternion(0.0)
+    q = Q0.copy()
+    for side, x, y in (("left", 0.3, 0.1), ("right", -0.3, -0.1)):
+        sol = solve_leg(side, pelvis, quat, np.array([x, y, -g1.SOLE_Z]), np.eye(3), q)
+        assert sol.position_error_m < 1e-4
+        q = sol.q
+    apart = Keyframe(pelvis, quat, q, np.zeros((1, 7)))
+    feet = np.array(builder.feet(apart))
+    stand = builder.stand_keyframe(apart, skill="test", phase="stand")
+    assert np.abs(np.array(builder.feet(stand)) - feet).max() < 3e-3
+    assert NOMINAL_HEIGHT - keyframes.STAND_MAX_SINK_M - 1e-6 <= stand.pelvis_position[2] < NOMINAL_HEIGHT - 0.02
