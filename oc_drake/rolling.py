@@ -8,7 +8,9 @@ coefficient. Both simulators get the same model, a coefficient of rolling resist
 - MuJoCo: the ball's geom has ``condim`` 6 and rolling friction ``C_rr * r`` (a length: the torque
   that resists rolling is at most that times the normal force), `mujoco_rolling_friction`;
 - Drake: `rolling_resistance_force` applies ``C_rr * m * g`` at the ball's centre against its
-  horizontal velocity while it rests on the floor (`oc_drake.systems.rolling_resistance`).
+  horizontal velocity while it rests on the floor (`oc_drake.systems.rolling_resistance`), and
+  `spin_resistance_torque` the torsional friction MuJoCo's ``condim`` 6 has (`TORSIONAL_FRICTION_M`)
+  against its spin about the vertical.
 
 For a solid sphere rolling without slipping the two decelerate it alike: a torque ``tau`` against
 the rolling and a force ``tau / r`` at the centre both give ``a = (tau / r) / (7 m / 5)``, so
@@ -33,6 +35,10 @@ FLOOR_MARGIN_M = 5e-3
 """A ball whose lowest point is within this of the floor (z = 0) is on it, m."""
 SPEED_EPS_M_S = 0.02
 """Below this horizontal speed the force is proportional to the speed, m/s."""
+TORSIONAL_FRICTION_M = 0.005
+"""The floor's resistance to a ball spinning about the vertical, a length: the torque is at most this times the load (MuJoCo's torsional friction, its default, which the ball geoms keep)."""
+SPIN_EPS_RAD_S = 0.2
+"""Below this spin the torque is proportional to it, rad/s."""
 
 
 def mujoco_rolling_friction(radius: float) -> float:
@@ -59,3 +65,21 @@ def rolling_resistance_force(position: ArrayLike, velocity: ArrayLike, radius: f
     magnitude = ROLLING_RESISTANCE * mass * GRAVITY * min(1.0, speed / SPEED_EPS_M_S)
     force[:2] = -magnitude * v[:2] / speed
     return force
+
+
+def spin_resistance_torque(position: ArrayLike, angular_velocity: ArrayLike, radius: float, mass: float) -> FloatArray:
+    """(3,) world torque, N m, on a ball at ``position`` spinning at ``angular_velocity`` (both (3,), world, m, rad/s).
+
+    Zero unless the ball lies on the floor (as `rolling_resistance_force`); there
+    ``-TORSIONAL_FRICTION_M m g`` about world z against the spin's z component, scaled down linearly
+    below `SPIN_EPS_RAD_S`. Drake's point contact has no torsional friction: a kicked ball went on
+    spinning where it stopped (1 to 3 rad/s for minutes), which no task's rest test accepts; MuJoCo's
+    ``condim`` 6 contact resists the spin with the same coefficient.
+    """
+    p = np.asarray(position, dtype=np.float64)
+    w = np.asarray(angular_velocity, dtype=np.float64)
+    torque = np.zeros(3)
+    if p[2] - radius > FLOOR_MARGIN_M:
+        return torque
+    torque[2] = -TORSIONAL_FRICTION_M * mass * GRAVITY * float(np.clip(w[2] / SPIN_EPS_RAD_S, -1.0, 1.0))
+    return torque

@@ -105,3 +105,80 @@ def test_a_ball_rolled_in_mujoco_slows_as_in_drake():
     while data.time < ROLL_S - 1e-9:
         mujoco.mj_step(model, data)
     assert data.qpos[qa] - start == pytest.approx(EXPECTED_M, rel=0.02)  # measured 2.299 m
+
+
+SPIN = 3.0
+"""rad/s about z: what a kick left a ball with in Drake (it spun on for minutes without the torque)."""
+
+
+def test_the_spin_torque_opposes_the_spin_about_z_on_the_floor_only():
+    from oc_drake.rolling import SPIN_EPS_RAD_S, TORSIONAL_FRICTION_M, spin_resistance_torque
+
+    full = TORSIONAL_FRICTION_M * 0.45 * GRAVITY
+    np.testing.assert_allclose(spin_resistance_torque([0, 0, 0.11], [0.3, 0.2, 2.0], 0.11, 0.45), [0, 0, -full])
+    slow = spin_resistance_torque([0, 0, 0.11], [0, 0, -SPIN_EPS_RAD_S / 2], 0.11, 0.45)
+    assert slow[2] == pytest.approx(full / 2)
+    np.testing.assert_array_equal(spin_resistance_torque([0, 0, 0.3], [0, 0, 2.0], 0.11, 0.45), np.zeros(3))  # in the air
+
+
+def _spin_decay_time(speeds: list[tuple[float, float]]) -> float:
+    """The first time (s) the ball's spin about z falls below a tenth of `SPIN`, from (time, spin) samples."""
+    return next(t for t, w in speeds if abs(w) < SPIN / 10)
+
+
+def test_a_ball_spun_on_the_floor_stops_alike_in_drake_and_in_mujoco():
+    import mujoco
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.math import SpatialVelocity
+    from pydrake.systems.analysis import Simulator
+
+    from oc_drake.models.drake_builder import build_drake_scene
+    from oc_drake.models.mujoco_builder import build_mujoco_model, set_mujoco_initial_state
+    from oc_drake.systems.rolling_resistance import RollingResistance
+
+    scene, ball = _ball_scene()
+    p0, _ = _start(ball)
+    p0 = p0 + np.array([3.0, 0.0, 0.0])
+    # The model: torque mu_t m g against I = 2/5 m r^2, a constant deceleration to rest.
+    from oc_drake.rolling import TORSIONAL_FRICTION_M
+
+    expected = SPIN * 0.9 / (TORSIONAL_FRICTION_M * GRAVITY / (0.4 * ball.size[0] ** 2))
+    decay = {}
+    for resist in (True, False):
+        drake = build_drake_scene(scene, visual=False)
+        plant = drake.plant
+        if resist:
+            rolling = drake.builder.AddSystem(
+                RollingResistance(plant=plant, balls={ball.name: (drake.objects[ball.name], ball.size[0], ball.mass)})
+            )
+            drake.builder.Connect(plant.get_body_poses_output_port(), rolling.body_poses_input)
+            drake.builder.Connect(plant.get_body_spatial_velocities_output_port(), rolling.body_velocities_input)
+            drake.builder.Connect(rolling.forces_output, plant.get_applied_spatial_force_input_port())
+        simulator = Simulator(drake.builder.Build())
+        context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+        drake.set_initial_state(context)
+        body = drake.objects[ball.name]
+        plant.SetFreeBodyPose(context, body, RigidTransform(p0))
+        plant.SetFreeBodySpatialVelocity(context, body, SpatialVelocity(np.array([0.0, 0.0, SPIN]), np.zeros(3)))
+        samples = []
+        for t in np.arange(0.05, 2.0, 0.05):
+            simulator.AdvanceTo(t)
+            samples.append((t, float(plant.EvalBodySpatialVelocityInWorld(context, body).rotational()[2])))
+        decay[resist] = samples
+    assert _spin_decay_time(decay[True]) == pytest.approx(expected, abs=0.1)
+    assert abs(decay[False][-1][1]) > SPIN * 0.9  # point contact alone: the spin goes on
+    built = build_mujoco_model(scene)
+    model, data = built.model, mujoco.MjData(built.model)
+    set_mujoco_initial_state(built, data)
+    joint = model.joint(ball.name)
+    qa, va = joint.qposadr[0], joint.dofadr[0]
+    data.qpos[qa : qa + 3] = p0
+    data.qpos[qa + 3 : qa + 7] = [1.0, 0.0, 0.0, 0.0]
+    data.qvel[va + 3 : va + 6] = [0.0, 0.0, SPIN]
+    mujoco.mj_forward(model, data)
+    samples = []
+    while data.time < 2.0 - 1e-9:
+        mujoco.mj_step(model, data)
+        if abs(data.time / 0.05 - round(data.time / 0.05)) < 1e-6:
+            samples.append((data.time, float(data.qvel[va + 5])))
+    assert _spin_decay_time(samples) == pytest.approx(_spin_decay_time(decay[True]), abs=0.15)

@@ -18,7 +18,7 @@ from oc_drake.models import g1
 from oc_drake.models.objects import object_primitives
 from oc_drake.models.scene import SceneSpec
 from oc_drake.models.urdf import RobotDescription
-from oc_drake.rolling import mujoco_rolling_friction
+from oc_drake.rolling import TORSIONAL_FRICTION_M, mujoco_rolling_friction
 from oc_drake.spatial import rotation_to_quat, rpy_to_rotation
 from oc_drake.timing import PHYSICS_TIME_STEP_S
 
@@ -174,7 +174,7 @@ def build_mujoco_model(spec_scene: SceneSpec, *, time_step: float = PHYSICS_TIME
             if obj.movable and obj.kind == "ball":
                 # Rolling resistance, as Drake's loop models it (`oc_drake.rolling`).
                 geom.condim = 6
-                geom.friction = [obj.mu, geom.friction[1], mujoco_rolling_friction(obj.size[0])]
+                geom.friction = [obj.mu, TORSIONAL_FRICTION_M, mujoco_rolling_friction(obj.size[0])]
     model = spec.compile()
     return MujocoScene(spec, model, spec_scene, np.arange(g1.NUM_JOINTS))
 

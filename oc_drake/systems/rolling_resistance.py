@@ -10,11 +10,11 @@ from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import ExternallyAppliedSpatialForce
 from pydrake.systems.framework import Context, LeafSystem
 
-from oc_drake.rolling import rolling_resistance_force
+from oc_drake.rolling import rolling_resistance_force, spin_resistance_torque
 
 
 class RollingResistance(LeafSystem):
-    """Applies `oc_drake.rolling.rolling_resistance_force` to every ball of the plant.
+    """Applies `oc_drake.rolling.rolling_resistance_force` and `spin_resistance_torque` to every ball of the plant.
 
     .. pydrake_system::
 
@@ -57,6 +57,9 @@ class RollingResistance(LeafSystem):
             f = ExternallyAppliedSpatialForce()
             f.body_index = index
             f.p_BoBq_B = np.zeros(3)
-            f.F_Bq_W = SpatialForce(np.zeros(3), rolling_resistance_force(X.translation(), V.translational(), radius, mass))
+            f.F_Bq_W = SpatialForce(
+                spin_resistance_torque(X.translation(), V.rotational(), radius, mass),
+                rolling_resistance_force(X.translation(), V.translational(), radius, mass),
+            )
             forces.append(f)
         output.set_value(forces)
