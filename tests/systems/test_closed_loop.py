@@ -219,6 +219,33 @@ def test_push_stack_succeeds_in_physics_with_the_assisted_executor(seed, tmp_pat
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
+def test_kick_ball_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path):
+    """The ball kicked (once or more) into its 0.6 m region, at rest there, the robot upright."""
+    scene, task = _task("kick-ball", seed)
+    stage = task.stages[0]
+    start = np.array(scene.object(stage.object).pose.position[:2])
+    summary = run_task(scene, task, executor="assisted", out_dir=tmp_path, seed=seed, max_time_s=240.0, progress=False)
+    parts = ("final_object_error_m", "objects_at_rest", "robot_upright", "replans", "events")
+    assert summary["success"], {k: summary[k] for k in parts}
+    assert summary["final_object_error_m"] < stage.target.radius and summary["objects_at_rest"]
+    log = read_run_log(tmp_path / "log.mcap")
+    end = log.objects.poses[-1, log.objects.names.index(stage.object), :2]
+    assert np.linalg.norm(end - start) > 1.5  # kicked there, 2 to 4 m from where it lay
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
+def test_relocate_ball_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path):
+    """The ball carried between the palms and put down on its target, at rest, the robot upright."""
+    scene, task = _task("relocate-ball", seed)
+    summary = run_task(scene, task, executor="assisted", out_dir=tmp_path, seed=seed, max_time_s=240.0, progress=False)
+    parts = ("final_object_error_m", "objects_at_rest", "robot_upright", "replans", "events")
+    assert summary["success"], {k: summary[k] for k in parts}
+    assert summary["final_object_error_m"] < 0.1 and summary["objects_at_rest"] and summary["robot_upright"]
+
+
+@pytest.mark.slow
 def test_a_box_dropped_in_physics_is_picked_up_again_and_the_carry_succeeds(tmp_path):
     """``--disturb drop`` with the assisted executor: the monitor requests a replan, the robot re-approaches, success."""
     scene, task = _task("carry-box", 0)
