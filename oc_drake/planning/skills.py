@@ -81,6 +81,8 @@ CARRY_PALM_HEIGHT = 0.85
 """Palm height while carrying, m."""
 SLIDE_STROKE = 0.15
 """The longest push of one slide stroke (the right foot, lifted), m."""
+SLIDE_PELVIS_FALLBACKS = (0.0, 0.25, 0.5)
+"""A slide keyframe's pelvis over the loaded foot, else these fractions of the way to the feet's midpoint."""
 SLIDE_PELVIS_DROP = 0.045
 """How much lower the pelvis stands while sliding, m: at standing height the right leg, over the left foot, fell 1 to 2 cm short of the box; 6 cm lower the left foot could not swing behind."""
 SLIDE_FOOT_LIFT = 0.02
@@ -606,17 +608,28 @@ class SkillPhases:
         ) -> Keyframe:
             # A foot in the air need not be flat: the swing apexes, over the other foot, would tilt it up to 0.1 rad.
             low = replace(guess, pelvis_position=np.array([*guess.pelvis_position[:2], pelvis_z]))
-            return kf_builder.foot_keyframe(
-                low,
-                pelvis_xy,
-                yaw,
-                right_foot,
-                left_foot,
-                skill=skill,
-                phase="slide",
-                object_pose=box,
-                tolerance=(0.005, 0.15 if swing else 0.02),
-            )
+            # The pelvis over the loaded foot; where the other foot is then out of reach (feet that
+            # physics left farther apart than planned: seed 100 gave up after 20 such replans), a
+            # part of the way back toward the feet's midpoint.
+            middle = (np.asarray(right_foot[:2]) + np.asarray(left_foot[:2])) / 2
+            error: PlanningError | None = None
+            for shift in SLIDE_PELVIS_FALLBACKS:
+                try:
+                    return kf_builder.foot_keyframe(
+                        low,
+                        np.asarray(pelvis_xy) + shift * (middle - np.asarray(pelvis_xy)),
+                        yaw,
+                        right_foot,
+                        left_foot,
+                        skill=skill,
+                        phase="slide",
+                        object_pose=box,
+                        tolerance=(0.005, 0.15 if swing else 0.02),
+                    )
+                except PlanningError as e:
+                    error = error or e
+            assert error is not None
+            raise error
 
         # The right toe onto the box's face: weight on the left foot, the right foot lifted across.
         contact = anchor.contact_point.copy()
