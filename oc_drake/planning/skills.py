@@ -66,12 +66,14 @@ KICK_THROUGH_HOLD_S = 0.25
 KICK_DECELERATION = 5.0 * ROLLING_RESISTANCE * GRAVITY / 7.0
 """A rolling ball's deceleration under the floor's rolling resistance, m/s^2 (`oc_drake.rolling`)."""
 KICK_SPEED_GAIN = 2.5
-"""The kicked ball's speed over the foot's planned mean speed through the swing.
+"""The kicked ball's speed over the foot's planned mean speed through the swing, as the plan assumes.
 
-Measured in the assisted loop (43 kicks, seeds 100 to 108): about 2.5 for swings of up to about
-0.6 m/s (the foot follows the plan and the ball leaves at about 1.6 times its peak speed, the
-impact's restitution), saturating at a ball speed of about 1.5 m/s (the joint servo cannot swing
-the foot faster than about 1 m/s: a kick rolls at most about 3.2 m; farther goals take two).
+Chosen so that kicks fall short rather than long. Measured in the assisted loop: with 1.2 a kick
+planned for under 1 m rolled 1.1 to 2.3 m (the foot cannot swing slowly enough to be gentle at
+that gain); with 2.5, on seeds 100 to 119 (65 kicks), a kick rolled 0.42 to 0.52 of its planned
+distance on average in every distance band (0.1 to 0.72 of it), so each covers about half of what
+is left and a goal 2 to 4 m away takes about 3 kicks (the ball's speed saturates near 1.5 m/s: the
+joint servo does not swing the foot faster than about 1 m/s).
 """
 KICK_MIN_SWING_S = 0.2
 """The swing through the ball takes at least this long, s."""
