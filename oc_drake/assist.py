@@ -180,11 +180,15 @@ SOLE_TOE_POINT = np.array([0.13, 0.0, g1.SOLE_Z + 0.01])
 """The front of the sole's toe capsules in the ankle-roll frame, m (`g1`'s sole primitives: to x 0.12, radius 0.01)."""
 
 FOOT_SUPPORT_MAX_HEIGHT_M = 0.01
-"""A foot the plan has in contact carries weight only while its planned sole is at most this far above the floor, m.
+"""A foot the plan has in contact, lifted more than this off the floor (its planned sole, m) and at an object, carries no weight.
 
-A flag on with the sole higher is a contact with an object (the kick's strike, the slide's
-lifted foot) or a foot still coming down (a walk's land phase): the ground pushes on neither.
+Such a flag is a contact with the object (the kick's strike, the slide's lifted foot), not with
+the floor. A lifted foot away from any object (a walk's land phase, coming down) keeps its share,
+as before: dropping it too turned the suitcase of the push-suitcase slow test (seed 4) by 0.18 rad.
 """
+
+FOOT_OBJECT_REACH_M = 0.3
+"""... "at an object": a sole point within this of its planned box, m (a kick's swing starts 0.2 m behind the ball)."""
 
 LIFT_RAMP_M = 0.02
 """The hands lift all of a held object's weight once the plan has it this far above where it rests, m (`carried_fraction`)."""
@@ -418,10 +422,23 @@ class AssistedController:
         rate = float(objects.velocities[j, 3:] @ axis)
         return _clip_norm((g.kp_hold * error - g.kd_hold * rate) * axis, g.max_hold_torque)
 
+    def _at_object(self, ref: Reference, k: int, soles: FloatArray) -> NDArray[np.bool_]:
+        """(2,) whether each foot's sole points ((2, P, 3)) lie within `FOOT_OBJECT_REACH_M` of an object's planned box at frame ``k``."""
+        near = np.zeros(2, dtype=bool)
+        for i, name in enumerate(ref.object_names):
+            if name not in self.half_extents:
+                continue
+            R = quat_to_rotation(ref.object_poses[k, i, 3:])
+            local = (soles - ref.object_poses[k, i, :3]) @ R  # (2, P, 3) in the object's frame
+            gap = np.linalg.norm(np.maximum(np.abs(local) - self.half_extents[name], 0.0), axis=-1).min(axis=1)
+            near |= gap <= FOOT_OBJECT_REACH_M
+        return near
+
     def _feet_forces(self, ref: Reference, k: int, pose, carried: float) -> list[tuple[int, FloatArray, FloatArray]]:  # type: ignore[no-untyped-def]
         """The ground's push on the feet the plan has in contact and on the floor, under the planned centre of mass."""
         soles = pose.tracked_p[3:5, None, :] + np.einsum("fij,pj->fpi", pose.tracked_R[3:5], _SOLE_POINTS)
-        on = ref.contacts[k, 2:4] & (soles[:, :, 2].min(axis=1) <= FOOT_SUPPORT_MAX_HEIGHT_M)
+        lifted = soles[:, :, 2].min(axis=1) > FOOT_SUPPORT_MAX_HEIGHT_M
+        on = ref.contacts[k, 2:4] & ~(lifted & self._at_object(ref, k, soles))
         if not on.any():
             return []
         com = center_of_mass_of(pose)

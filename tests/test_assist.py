@@ -327,8 +327,8 @@ def test_an_object_carried_from_one_height_to_another_rests_at_both() -> None:
     assert carried_fraction(ref, int(np.argmax(ref.object_poses[:, 0, 2])), 0) == 1.0
 
 
-def test_a_foot_the_plan_lifts_carries_no_weight_even_with_its_flag_on() -> None:
-    """A foot flag on with the sole off the floor (a kick's strike, the slide's lifted foot) is no support."""
+def test_a_foot_the_plan_lifts_at_an_object_carries_no_weight_even_with_its_flag_on() -> None:
+    """A foot flag on with the sole off the floor at an object (a kick's strike, the slide's lifted foot) is no support."""
     from oc_drake.assist import FOOT_SUPPORT_MAX_HEIGHT_M
     from oc_drake.kinematics import ForwardKinematics, standing_base_height
     from oc_drake.planning.legs import solve_leg
@@ -337,21 +337,27 @@ def test_a_foot_the_plan_lifts_carries_no_weight_even_with_its_flag_on() -> None
     pelvis = np.array([0.0, 0.0, standing_base_height(q)])
     quat = np.array([1.0, 0.0, 0.0, 0.0])
     right_foot = ForwardKinematics((g1.RIGHT_FOOT_BODY,))(pelvis, quat, q)[0][0]
+    ball = np.array([[right_foot[0] + 0.3, right_foot[1], 0.11, 1.0, 0.0, 0.0, 0.0]])  # just ahead of the toe
 
-    def reference(lift: float, right_flag: bool):  # type: ignore[no-untyped-def]
+    def reference(lift: float, right_flag: bool, objects: np.ndarray):  # type: ignore[no-untyped-def]
         leg = solve_leg("right", pelvis, quat, right_foot + np.array([0.05, 0.0, lift]), np.eye(3), q)
-        kf = Keyframe(pelvis, quat, leg.q, np.zeros((0, 7)))
-        return build_reference(kf, [Phase("strike", kf, (False, False, True, right_flag), duration_s=0.2)], object_names=())
+        kf = Keyframe(pelvis, quat, leg.q, objects)
+        names = ("ball",) if len(objects) else ()
+        phases = [Phase("strike", kf, (False, False, True, right_flag), duration_s=0.2)]
+        return build_reference(kf, phases, object_names=names)
 
-    controller = AssistedController({}, {})
+    controller = AssistedController({"ball": 0.45}, {"ball": 0.5}, half_extents={"ball": np.full(3, 0.11)})
     right_leg = [
         g1.JOINT_INDEX[n] for n in g1.JOINT_NAMES if n.startswith("right_") and ("hip" in n or "knee" in n or "ankle" in n)
     ]
-    lifted_on = controller(reference(0.05, True), 3).feedforward[right_leg]
-    lifted_off = controller(reference(0.05, False), 3).feedforward[right_leg]
-    assert np.allclose(lifted_on, lifted_off)  # 5 cm up: the flag (a contact with the ball) puts no weight on it
+
+    def leg(lift: float, flag: bool, objects: np.ndarray) -> np.ndarray:
+        return controller(reference(lift, flag, objects), 3).feedforward[right_leg]
+
+    # 5 cm up at the ball: the flag (a contact with the ball) puts no weight on it.
+    assert np.allclose(leg(0.05, True, ball), leg(0.05, False, ball))
     # On the floor the same flag makes the foot a support: the leg then carries a share of the weight.
-    grounded_on = controller(reference(0.0, True), 3).feedforward[right_leg]
-    grounded_off = controller(reference(0.0, False), 3).feedforward[right_leg]
-    assert np.abs(grounded_on - grounded_off).max() > 5.0
+    assert np.abs(leg(0.0, True, ball) - leg(0.0, False, ball)).max() > 5.0
+    # Lifted away from any object (a walk's foot coming down) it keeps its share, as before.
+    assert np.abs(leg(0.05, True, np.zeros((0, 7))) - leg(0.05, False, np.zeros((0, 7)))).max() > 5.0
     assert FOOT_SUPPORT_MAX_HEIGHT_M < 0.05
