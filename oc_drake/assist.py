@@ -184,7 +184,7 @@ FOOT_SUPPORT_MAX_HEIGHT_M = 0.01
 
 Such a flag is a contact with the object (the kick's strike, the slide's lifted foot), not with
 the floor. A lifted foot away from any object (a walk's land phase, coming down) keeps its share,
-as before: dropping it too turned the suitcase of the push-suitcase slow test (seed 4) by 0.18 rad.
+as it did before this rule: walks stay as they were measured.
 """
 
 FOOT_OBJECT_REACH_M = 0.3
