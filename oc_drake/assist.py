@@ -217,6 +217,12 @@ def _clip_norm(v: FloatArray, bound: float) -> FloatArray:
     return v * (bound / n) if n > bound else v
 
 
+def _box_gaps(points: FloatArray, centre: FloatArray, R: FloatArray, half: FloatArray) -> FloatArray:
+    """(...,) the distance of each of ``points`` ((..., 3), world) to the box at ``centre``, ``R`` with half extents ``half`` (0 inside), m."""
+    local = (points - centre) @ R  # the points in the box's frame
+    return np.asarray(np.linalg.norm(np.maximum(np.abs(local) - half, 0.0), axis=-1), dtype=np.float64)
+
+
 class AssistedController:
     """The assisted executor's core: a reference frame and the measured state in, an `AssistCommand` out.
 
@@ -331,9 +337,7 @@ class AssistedController:
                 continue
             c = ref.object_poses[k, i, :3]
             R = quat_to_rotation(ref.object_poses[k, i, 3:])
-            local = (points - c) @ R  # (P, 3) the points in the object's frame
-            outside = np.maximum(np.abs(local) - self.half_extents[name], 0.0)
-            gap = float(np.max(np.linalg.norm(outside, axis=1)))
+            gap = float(np.max(_box_gaps(points, c, R, self.half_extents[name])))
             motion = ref.object_poses[ahead, i, :2] - c[:2]
             distance = float(np.hypot(motion[0], motion[1]))
             if gap > PUSH_REACH_M or distance < PUSH_MIN_MOTION_M or gap >= best_gap:
@@ -429,9 +433,8 @@ class AssistedController:
             if name not in self.half_extents:
                 continue
             R = quat_to_rotation(ref.object_poses[k, i, 3:])
-            local = (soles - ref.object_poses[k, i, :3]) @ R  # (2, P, 3) in the object's frame
-            gap = np.linalg.norm(np.maximum(np.abs(local) - self.half_extents[name], 0.0), axis=-1).min(axis=1)
-            near |= gap <= FOOT_OBJECT_REACH_M
+            gaps = _box_gaps(soles, ref.object_poses[k, i, :3], R, self.half_extents[name])  # (2, P)
+            near |= gaps.min(axis=1) <= FOOT_OBJECT_REACH_M
         return near
 
     def _feet_forces(self, ref: Reference, k: int, pose, carried: float) -> list[tuple[int, FloatArray, FloatArray]]:  # type: ignore[no-untyped-def]

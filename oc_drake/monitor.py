@@ -23,13 +23,14 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from oc_drake.models.scene import SceneSpec
 from oc_drake.reference import Reference
 from oc_drake.spatial import relative_yaw, rotation_angle
 
@@ -93,7 +94,18 @@ class MonitorConfig:
 
     def yaw_weights(self, names: Sequence[str]) -> FloatArray:
         """(M,) the yaw weight of each of ``names``: `yaw_weight`, or 0 for a `headless` object."""
-        return np.array([0.0 if n in self.headless else float(self.yaw_weight) for n in names])
+        return yaw_weights(names, float(self.yaw_weight), self.headless)
+
+
+def yaw_weights(names: Sequence[str], yaw_weight: float, headless: Iterable[str]) -> FloatArray:
+    """(M,) ``yaw_weight`` for each of ``names``, 0 for those in ``headless`` (`object_deviation`'s per-object weights)."""
+    skip = set(headless)
+    return np.array([0.0 if n in skip else yaw_weight for n in names])
+
+
+def headless_objects(scene: SceneSpec) -> tuple[str, ...]:
+    """The scene's objects whose orientation the monitor and the phase check do not compare: its balls."""
+    return tuple(o.name for o in scene.objects if o.kind == "ball")
 
 
 def object_deviation(observed: ArrayLike, predicted: ArrayLike, yaw_weight: float | ArrayLike) -> FloatArray:

@@ -39,7 +39,7 @@ from typing import Protocol
 import numpy as np
 
 from oc_drake.errors import PlanningError
-from oc_drake.monitor import object_deviation
+from oc_drake.monitor import object_deviation, yaw_weights
 from oc_drake.plan import Plan
 from oc_drake.reference import Keyframe, Reference, hold_reference
 from oc_drake.state import ObjectStates, RobotSnapshot, RobotState
@@ -299,7 +299,7 @@ class Replanner:
             return False
         predicted = ref.object_poses[frame]
         observed = np.array([objects.pose(n) for n in ref.object_names])
-        weights = np.array([0.0 if n in self.headless else PHASE_CHECK_YAW_WEIGHT for n in ref.object_names])
+        weights = yaw_weights(ref.object_names, PHASE_CHECK_YAW_WEIGHT, self.headless)
         deviation = object_deviation(observed, predicted, weights)
         return float(np.max(deviation)) > self.phase_check_deviation
 

@@ -174,17 +174,23 @@ class CfGen:
         ql = yaw_quaternion(-yaw)
         # Inputs in the local frame are rounded to 1e-12: a scene moved about z then poses a
         # bit-identical problem (SNOPT stopped at its iteration limit is sensitive to the last bit).
+
+        def to_local(position: FloatArray, quaternion: FloatArray) -> tuple[FloatArray, FloatArray]:
+            """(..., 3) positions and (..., 4) quaternions, world to the local frame, rounded."""
+            p = _snap((np.asarray(position, dtype=float) - origin) @ Rl.T)
+            return p, _snap(_canonical(quat_multiply(ql, np.asarray(quaternion, dtype=float))))
+
+        base_p, base_q = to_local(robot.base_position, robot.base_quaternion)
         local_robot = RobotState(
-            _snap((robot.base_position - origin) @ Rl.T),
-            _snap(_canonical(quat_multiply(ql, robot.base_quaternion))),
+            base_p,
+            base_q,
             robot.base_linear_velocity @ Rl.T,
             robot.base_angular_velocity @ Rl.T,
             robot.joint_positions,
             robot.joint_velocities,
         )
         poses = objects.poses.copy()
-        poses[:, :3] = _snap((poses[:, :3] - origin) @ Rl.T)
-        poses[:, 3:] = _snap(_canonical(quat_multiply(ql, poses[:, 3:])))
+        poses[:, :3], poses[:, 3:] = to_local(poses[:, :3], poses[:, 3:])
         local_objects = ObjectStates(objects.names, poses, objects.velocities)
         local_goal = replace(
             goal,
@@ -192,20 +198,16 @@ class CfGen:
             yaw=None if goal.yaw is None else float(_snap(wrap_angle(goal.yaw - yaw))),
         )
         # The static props in the same frame: the skills' support and routing geometry reads them.
-        props = tuple(
-            o
-            if o.movable
-            else replace(
-                o,
-                pose=Pose(
-                    tuple(float(v) for v in _snap((np.asarray(o.pose.position) - origin) @ Rl.T)),  # type: ignore[arg-type]
-                    tuple(float(v) for v in _snap(_canonical(quat_multiply(ql, np.asarray(o.pose.quaternion))))),  # type: ignore[arg-type]
-                ),
-            )  # fmt: skip
-            for o in self.scene.objects
-        )
+        props = []
+        for o in self.scene.objects:
+            if not o.movable:
+                p, q = to_local(np.array(o.pose.position), np.array(o.pose.quaternion))
+                o = replace(
+                    o, pose=Pose((float(p[0]), float(p[1]), float(p[2])), (float(q[0]), float(q[1]), float(q[2]), float(q[3])))
+                )
+            props.append(o)
         world_skills = self.skills
-        self.skills = SkillPhases(replace(self.scene, objects=props), self.config, self.keyframes)
+        self.skills = SkillPhases(replace(self.scene, objects=tuple(props)), self.config, self.keyframes)
         try:
             local = fn(local_robot, local_objects, local_goal)
         finally:

@@ -140,9 +140,8 @@ class SkillPhases:
         feet = self.keyframes.feet(start)
         p0 = (feet[0][:2] + feet[1][:2]) / 2
         points = route(p0, np.asarray(stance.position, dtype=float), self._footprints)
-        stances = [
-            Stance(w, heading(nxt - w)) for w, nxt in zip(points, [*points[1:], stance.position][: len(points)], strict=True)
-        ]
+        # Each waypoint faces the next (the last one, the stance).
+        stances = [Stance(w, heading(nxt - w)) for w, nxt in zip(points, [*points[1:], stance.position], strict=False)]
         phases: list[Phase] = []
         current = start
         for target in [*stances, stance]:

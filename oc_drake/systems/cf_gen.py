@@ -5,6 +5,7 @@ from __future__ import annotations
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, EventStatus, LeafSystem, State
 
+from oc_drake.monitor import headless_objects
 from oc_drake.plan import Plan
 from oc_drake.planning.task_planner import TaskPlanner
 from oc_drake.replanning import PHASE_CHECK_DEVIATION, CfGenStatus, Replanner
@@ -56,9 +57,11 @@ class CfGenSystem(LeafSystem):
         self, *, planner: TaskPlanner, phase_check_deviation: float = PHASE_CHECK_DEVIATION, replanning: bool = True
     ) -> None:
         super().__init__()
-        balls = tuple(o.name for o in planner.scene.objects if o.kind == "ball")
         self._replanner = Replanner(
-            planner=planner, phase_check_deviation=phase_check_deviation, replanning=replanning, headless=balls
+            planner=planner,
+            phase_check_deviation=phase_check_deviation,
+            replanning=replanning,
+            headless=headless_objects(planner.scene),
         )
         self.robot_input = self.DeclareAbstractInputPort("robot", AbstractValue.Make(None))
         self.objects_input = self.DeclareAbstractInputPort("objects", AbstractValue.Make(None))

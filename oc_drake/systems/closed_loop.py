@@ -26,7 +26,7 @@ from pydrake.systems.primitives import Multiplexer
 from oc_drake.assist import AssistGains
 from oc_drake.models.drake_builder import DrakeScene, build_drake_scene
 from oc_drake.models.scene import SceneSpec
-from oc_drake.monitor import MonitorConfig
+from oc_drake.monitor import MonitorConfig, headless_objects
 from oc_drake.planning.goals import CfGenConfig, object_states_from_scene, robot_state_from_scene
 from oc_drake.planning.locomotion import StepLimits
 from oc_drake.planning.task_planner import TaskPlanner
@@ -119,10 +119,9 @@ def _add_planning(  # type: ignore[no-untyped-def]
     cf.set_name("cf_gen")
     sampler = builder.AddSystem(ContactFlowSampler())
     sampler.set_name("contact_flow_sampler")
-    # The balls' orientation is never compared (`MonitorConfig.headless`).
-    balls = tuple(o.name for o in scene.objects if o.kind == "ball")
     base = monitor if monitor is not None else MonitorConfig()
-    mon = builder.AddSystem(FailureMonitorSystem(config=replace(base, headless=tuple(dict.fromkeys((*base.headless, *balls))))))
+    headless = tuple(dict.fromkeys((*base.headless, *headless_objects(scene))))
+    mon = builder.AddSystem(FailureMonitorSystem(config=replace(base, headless=headless)))
     mon.set_name("failure_monitor")
     builder.Connect(robot_port, cf.robot_input)
     builder.Connect(objects_port, cf.objects_input)
