@@ -49,7 +49,9 @@ def _start(ball) -> tuple[np.ndarray, np.ndarray]:
     return p, np.array([0.0, SPEED / ball.size[0], 0.0])
 
 
-def test_a_ball_rolled_in_drake_slows_as_the_model_says():
+def _drake_ball(scene, ball, position: np.ndarray, angular: np.ndarray, linear: np.ndarray, *, resist: bool):  # type: ignore[no-untyped-def]
+    """A Drake simulator of ``scene`` (with `RollingResistance` on the ball when ``resist``), the ball set at
+    ``position`` moving at ``angular``, ``linear`` (world); returns (simulator, plant, context, body)."""
     from pydrake.math import RigidTransform
     from pydrake.multibody.math import SpatialVelocity
     from pydrake.systems.analysis import Simulator
@@ -57,26 +59,32 @@ def test_a_ball_rolled_in_drake_slows_as_the_model_says():
     from oc_drake.models.drake_builder import build_drake_scene
     from oc_drake.systems.rolling_resistance import RollingResistance
 
+    drake = build_drake_scene(scene, visual=False)
+    plant = drake.plant
+    if resist:
+        rolling = drake.builder.AddSystem(
+            RollingResistance(plant=plant, balls={ball.name: (drake.objects[ball.name], ball.size[0], ball.mass)})
+        )
+        drake.builder.Connect(plant.get_body_poses_output_port(), rolling.body_poses_input)
+        drake.builder.Connect(plant.get_body_spatial_velocities_output_port(), rolling.body_velocities_input)
+        drake.builder.Connect(rolling.forces_output, plant.get_applied_spatial_force_input_port())
+    simulator = Simulator(drake.builder.Build())
+    context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    drake.set_initial_state(context)
+    body = drake.objects[ball.name]
+    plant.SetFreeBodyPose(context, body, RigidTransform(position))
+    plant.SetFreeBodySpatialVelocity(context, body, SpatialVelocity(angular, linear))
+    return simulator, plant, context, body
+
+
+def test_a_ball_rolled_in_drake_slows_as_the_model_says():
     scene, ball = _ball_scene()
+    p0, w0 = _start(ball)
     travelled = {}
     for resist in (True, False):
-        drake = build_drake_scene(scene, visual=False)
-        plant = drake.plant
-        if resist:
-            rolling = drake.builder.AddSystem(
-                RollingResistance(plant=plant, balls={ball.name: (drake.objects[ball.name], ball.size[0], ball.mass)})
-            )
-            drake.builder.Connect(plant.get_body_poses_output_port(), rolling.body_poses_input)
-            drake.builder.Connect(plant.get_body_spatial_velocities_output_port(), rolling.body_velocities_input)
-            drake.builder.Connect(rolling.forces_output, plant.get_applied_spatial_force_input_port())
-        diagram = drake.builder.Build()
-        simulator = Simulator(diagram)
-        context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
-        drake.set_initial_state(context)
-        body = drake.objects[ball.name]
-        p0, w0 = _start(ball)
-        plant.SetFreeBodyPose(context, body, RigidTransform(p0 + np.array([3.0, 0.0, 0.0])))
-        plant.SetFreeBodySpatialVelocity(context, body, SpatialVelocity(w0, np.array([SPEED, 0.0, 0.0])))
+        simulator, plant, context, body = _drake_ball(
+            scene, ball, p0 + np.array([3.0, 0.0, 0.0]), w0, np.array([SPEED, 0.0, 0.0]), resist=resist
+        )
         start = plant.EvalBodyPoseInWorld(context, body).translation().copy()
         simulator.AdvanceTo(ROLL_S)
         travelled[resist] = float(plant.EvalBodyPoseInWorld(context, body).translation()[0] - start[0])
@@ -128,38 +136,18 @@ def _spin_decay_time(speeds: list[tuple[float, float]]) -> float:
 
 def test_a_ball_spun_on_the_floor_stops_alike_in_drake_and_in_mujoco():
     import mujoco
-    from pydrake.math import RigidTransform
-    from pydrake.multibody.math import SpatialVelocity
-    from pydrake.systems.analysis import Simulator
 
-    from oc_drake.models.drake_builder import build_drake_scene
     from oc_drake.models.mujoco_builder import build_mujoco_model, set_mujoco_initial_state
-    from oc_drake.systems.rolling_resistance import RollingResistance
+    from oc_drake.rolling import TORSIONAL_FRICTION_M
 
     scene, ball = _ball_scene()
     p0, _ = _start(ball)
     p0 = p0 + np.array([3.0, 0.0, 0.0])
     # The model: torque mu_t m g against I = 2/5 m r^2, a constant deceleration to rest.
-    from oc_drake.rolling import TORSIONAL_FRICTION_M
-
     expected = SPIN * 0.9 / (TORSIONAL_FRICTION_M * GRAVITY / (0.4 * ball.size[0] ** 2))
     decay = {}
     for resist in (True, False):
-        drake = build_drake_scene(scene, visual=False)
-        plant = drake.plant
-        if resist:
-            rolling = drake.builder.AddSystem(
-                RollingResistance(plant=plant, balls={ball.name: (drake.objects[ball.name], ball.size[0], ball.mass)})
-            )
-            drake.builder.Connect(plant.get_body_poses_output_port(), rolling.body_poses_input)
-            drake.builder.Connect(plant.get_body_spatial_velocities_output_port(), rolling.body_velocities_input)
-            drake.builder.Connect(rolling.forces_output, plant.get_applied_spatial_force_input_port())
-        simulator = Simulator(drake.builder.Build())
-        context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
-        drake.set_initial_state(context)
-        body = drake.objects[ball.name]
-        plant.SetFreeBodyPose(context, body, RigidTransform(p0))
-        plant.SetFreeBodySpatialVelocity(context, body, SpatialVelocity(np.array([0.0, 0.0, SPIN]), np.zeros(3)))
+        simulator, plant, context, body = _drake_ball(scene, ball, p0, np.array([0.0, 0.0, SPIN]), np.zeros(3), resist=resist)
         samples = []
         for t in np.arange(0.05, 2.0, 0.05):
             simulator.AdvanceTo(t)

@@ -176,6 +176,14 @@ def test_carry_box_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path
     assert 0.0 < summary["mean_assist_force_N"] < 150.0
 
 
+def _assisted_success(scene, task, out_dir, seed: int, max_time_s: float) -> dict:  # type: ignore[no-untyped-def]
+    """``run_task`` with the assisted executor; asserts success, showing the figures and events that explain a failure."""
+    summary = run_task(scene, task, executor="assisted", out_dir=out_dir, seed=seed, max_time_s=max_time_s, progress=False)
+    parts = ("final_object_error_m", "objects_at_rest", "robot_upright", "replans", "events")
+    assert summary["success"], {k: summary[k] for k in parts}
+    return summary
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 4])
 def test_push_suitcase_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path):
@@ -189,9 +197,7 @@ def test_push_suitcase_succeeds_in_physics_with_the_assisted_executor(seed, tmp_
         obj.kind, np.array([*obj.pose.position, *obj.pose.quaternion]), np.array(obj.half_extents)
     )
     assert len(push_legs(geometry, np.array(stage.target.position_xy))) == {0: 2, 4: 1}[seed]
-    summary = run_task(scene, task, executor="assisted", out_dir=tmp_path, seed=seed, max_time_s=200.0, progress=False)
-    parts = ("final_object_error_m", "objects_at_rest", "robot_upright", "replans", "events")
-    assert summary["success"], {k: summary[k] for k in parts}
+    summary = _assisted_success(scene, task, tmp_path, seed, 200.0)
     assert summary["final_object_error_m"] < 0.1 and summary["robot_upright"]
     # The suitcase stayed upright and kept its heading within 0.1 rad (a push never turns it).
     log = read_run_log(tmp_path / "log.mcap")
@@ -210,9 +216,8 @@ def test_push_stack_succeeds_in_physics_with_the_assisted_executor(seed, tmp_pat
     from oc_drake.tasks.chains import chain_scenario
 
     scene, task = chain_scenario("push-stack", seed)
-    summary = run_task(scene, task, executor="assisted", out_dir=tmp_path, seed=seed, max_time_s=400.0, progress=False)
-    parts = ("final_object_error_m", "objects_at_rest", "robot_upright", "replans", "events")
-    assert summary["success"] and summary["stages_complete"], {k: summary[k] for k in parts}
+    summary = _assisted_success(scene, task, tmp_path, seed, 400.0)
+    assert summary["stages_complete"]
     texts = [text for _, text in summary["events"]]
     assert any("stage 0 (push-suitcase" in t for t in texts) and any("stage 1 (carry-box" in t for t in texts)
     assert texts[-1] == "task complete"
@@ -225,9 +230,7 @@ def test_kick_ball_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path
     scene, task = _task("kick-ball", seed)
     stage = task.stages[0]
     start = np.array(scene.object(stage.object).pose.position[:2])
-    summary = run_task(scene, task, executor="assisted", out_dir=tmp_path, seed=seed, max_time_s=240.0, progress=False)
-    parts = ("final_object_error_m", "objects_at_rest", "robot_upright", "replans", "events")
-    assert summary["success"], {k: summary[k] for k in parts}
+    summary = _assisted_success(scene, task, tmp_path, seed, 240.0)
     assert summary["final_object_error_m"] < stage.target.radius and summary["objects_at_rest"]
     log = read_run_log(tmp_path / "log.mcap")
     end = log.objects.poses[-1, log.objects.names.index(stage.object), :2]
@@ -239,9 +242,7 @@ def test_kick_ball_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path
 def test_relocate_ball_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path):
     """The ball carried between the palms and put down on its target, at rest, the robot upright."""
     scene, task = _task("relocate-ball", seed)
-    summary = run_task(scene, task, executor="assisted", out_dir=tmp_path, seed=seed, max_time_s=240.0, progress=False)
-    parts = ("final_object_error_m", "objects_at_rest", "robot_upright", "replans", "events")
-    assert summary["success"], {k: summary[k] for k in parts}
+    summary = _assisted_success(scene, task, tmp_path, seed, 240.0)
     assert summary["final_object_error_m"] < 0.1 and summary["objects_at_rest"] and summary["robot_upright"]
 
 
