@@ -43,9 +43,10 @@ from oc_drake.monitor import object_deviation, yaw_weights
 from oc_drake.plan import Plan
 from oc_drake.reference import Keyframe, Reference, hold_reference
 from oc_drake.state import ObjectStates, RobotSnapshot, RobotState
+from oc_drake.tasks.stages import REST_SPEED_M_S
 
-SETTLED_SPEED_M_S = 0.05
-"""A stage whose object is complete mid-plan ends then only when every object moves slower than this, m/s (`tasks.stages.REST_SPEED_M_S`)."""
+SETTLED_SPEED_M_S = REST_SPEED_M_S
+"""A stage whose object is complete mid-plan ends then only when every object moves slower than this, m/s (the task's rest speed)."""
 PHASE_CHECK_DEVIATION = 0.05
 """At a phase boundary, an object this far (m-equivalent) from its predicted pose triggers a replan (default)."""
 PHASE_CHECK_YAW_WEIGHT = 0.25
