@@ -27,7 +27,7 @@ from pydrake.multibody.inverse_kinematics import ComPositionConstraint, InverseK
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import PrismaticJoint, RevoluteJoint, SpatialInertia
-from pydrake.solvers import SnoptSolver, SolverOptions
+from pydrake.solvers import SnoptSolver, SolutionResult, SolverOptions
 
 from oc_drake.errors import PlanningError
 from oc_drake.models import g1
@@ -37,7 +37,9 @@ from oc_drake.spatial import quat_multiply, yaw_quaternion, yaw_rotation
 FloatArray = NDArray[np.float64]
 
 MAX_ITERATIONS = 20
-"""SNOPT major iterations per keyframe (the paper's real-time budget)."""
+"""SNOPT major iterations per keyframe solve (the paper's real-time budget)."""
+CONTINUATIONS = 1
+"""Solves that go on from where the last one stopped, when it stopped at `MAX_ITERATIONS` short of its targets."""
 SOLE_POINTS = np.array([[-0.05, 0.0, g1.SOLE_Z], [0.12, 0.0, g1.SOLE_Z]])
 """Heel and toe points on each sole's midline, ankle-roll frame, m (two points fix position and yaw)."""
 PALM_NORMAL_LENGTH = 0.05
@@ -124,6 +126,8 @@ class IkStats:
 
     solves: int = 0
     seconds: float = 0.0
+    continuations: int = 0
+    """Solves that went on from a solve stopped at the iteration limit (`CONTINUATIONS`)."""
     last_ms: list[float] = field(default_factory=list)
 
 
@@ -341,14 +345,21 @@ class KeyframeSolver:
         com0 = self.plant.CalcCenterOfMassPositionInWorld(self.context)
         X_WH = self.heading_frame.CalcPoseInWorld(self.context)
         guess_all = np.concatenate([q0, X_WH.inverse() @ com0])
-        start = time.perf_counter()
-        result = self._solver.Solve(program.prog, guess_all, self._options)
-        elapsed = time.perf_counter() - start
-        self.stats.solves += 1
-        self.stats.seconds += elapsed
-        self.stats.last_ms.append(elapsed * 1e3)
-        q = np.clip(result.GetSolution(program.q), lo, hi)
-        feet_residual, tilt, hands_residual = self._residual(q, targets)
+        for _ in range(1 + CONTINUATIONS):
+            start = time.perf_counter()
+            result = self._solver.Solve(program.prog, guess_all, self._options)
+            elapsed = time.perf_counter() - start
+            self.stats.solves += 1
+            self.stats.seconds += elapsed
+            self.stats.last_ms.append(elapsed * 1e3)
+            q = np.clip(result.GetSolution(program.q), lo, hi)
+            feet_residual, tilt, hands_residual = self._residual(q, targets)
+            missed = feet_residual > foot_tol + FEET_SLACK or hands_residual > hand_tol + HANDS_SLACK or tilt > MAX_FOOT_TILT
+            if not missed or result.get_solution_result() != SolutionResult.kIterationLimit:
+                break
+            # Stopped by the iteration limit short of its targets: go on from where SNOPT stopped.
+            self.stats.continuations += 1
+            guess_all = result.GetSolution()
         if feet_residual > foot_tol + FEET_SLACK or hands_residual > hand_tol + HANDS_SLACK:
             residual = max(feet_residual, hands_residual)
             which = "feet" if feet_residual > foot_tol + FEET_SLACK else "hands"

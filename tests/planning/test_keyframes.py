@@ -183,3 +183,28 @@ def test_standing_up_over_feet_far_apart_sinks_the_pelvis(builder):
     stand = builder.stand_keyframe(apart, skill="test", phase="stand")
     assert np.abs(np.array(builder.feet(stand)) - feet).max() < 3e-3
     assert NOMINAL_HEIGHT - keyframes.STAND_MAX_SINK_M - 1e-6 <= stand.pelvis_position[2] < NOMINAL_HEIGHT - 0.02
+
+
+def test_a_solve_stopped_at_the_iteration_limit_goes_on_from_where_it_stopped(monkeypatch):
+    # Seen in the carry-box eval (seed 5150, episode 9, a box on a 0.13 m table): the release after the
+    # place stopped at SNOPT's 20 iterations with a sole tilted 1.8 degrees, and the first plan failed.
+    from oc_drake.errors import PlanningError
+    from oc_drake.evaluation.protocol import build, episode
+    from oc_drake.planning import ik
+    from oc_drake.planning.goals import object_states_from_scene, robot_state_from_scene
+    from oc_drake.planning.task_planner import TaskPlanner
+
+    scene, task = build(episode("carry-box", 5150, 9))
+    default = ik.CONTINUATIONS
+
+    def plan(continuations: int):
+        monkeypatch.setattr(ik, "CONTINUATIONS", continuations)
+        planner = TaskPlanner(scene, task)
+        ref = planner.plan_stage(0, robot_state_from_scene(scene), object_states_from_scene(scene))
+        return ref, planner.cfgen.ik.stats
+
+    with pytest.raises(PlanningError, match="IterationLimit"):
+        plan(0)
+    ref, stats = plan(default)
+    assert default >= 1 and stats.continuations >= 1
+    assert "recover" in ref.phase_names
