@@ -189,6 +189,20 @@ def _palm_inset() -> float:
 
 def grasp_anchor(obj: ObjectGeometry, robot_xy: FloatArray, *, skill: str) -> HandAnchor:
     """Where to stand and put the hands to lift ``obj`` (a box or a ball) from ``robot_xy``."""
+    return grasp_anchors(obj, robot_xy, skill=skill)[0]
+
+
+BALL_APPROACH_TURNS = (0.0, np.pi / 4, -np.pi / 4, np.pi / 2, -np.pi / 2, 3 * np.pi / 4, -3 * np.pi / 4, np.pi)
+"""The approach directions `grasp_anchors` offers for a ball: the robot-to-ball direction turned by these, rad."""
+
+
+def grasp_anchors(obj: ObjectGeometry, robot_xy: FloatArray, *, skill: str) -> list[HandAnchor]:
+    """Every grasp of ``obj`` from ``robot_xy``, best first (the approach nearest the robot-to-object direction).
+
+    A box offers one approach per graspable face (up to four), a ball the robot-to-ball direction turned by
+    `BALL_APPROACH_TURNS`. The first is `grasp_anchor`'s; the others serve when its stance is blocked (a box
+    fallen beside a table, on the table's side).
+    """
     to_object = _unit(obj.position[:2] - robot_xy)
     if obj.kind == "ball":
         r = float(obj.half_extents[0])
@@ -196,15 +210,19 @@ def grasp_anchor(obj: ObjectGeometry, robot_xy: FloatArray, *, skill: str) -> Ha
             raise PlanningError(
                 f"{skill}: the ball's diameter {2 * r:.2f} m is outside the hands' span [{MIN_GRASP_WIDTH}, {MAX_GRASP_WIDTH}] m"
             )
-        approach = to_object
-        side = np.array([-approach[1], approach[0]])  # robot's left
         z = float(obj.position[2])
         d = r + _palm_inset()
-        stance = obj.position[:2] - approach * hold_distance(z, r)
-        left = np.array([*(obj.position[:2] + side * d), z])
-        right = np.array([*(obj.position[:2] - side * d), z])
-        return HandAnchor(approach, stance, left, right, np.array([*-side, 0.0]), np.array([*side, 0.0]), -1)
-    best = None
+        anchors = []
+        for turn in BALL_APPROACH_TURNS:
+            c, s = np.cos(turn), np.sin(turn)
+            approach = np.array([c * to_object[0] - s * to_object[1], s * to_object[0] + c * to_object[1]])
+            side = np.array([-approach[1], approach[0]])  # robot's left
+            stance = obj.position[:2] - approach * hold_distance(z, r)
+            left = np.array([*(obj.position[:2] + side * d), z])
+            right = np.array([*(obj.position[:2] - side * d), z])
+            anchors.append(HandAnchor(approach, stance, left, right, np.array([*-side, 0.0]), np.array([*side, 0.0]), -1))
+        return anchors
+    faces = []
     widths = []
     for axis in (0, 1):
         perp = 1 - axis
@@ -214,15 +232,19 @@ def grasp_anchor(obj: ObjectGeometry, robot_xy: FloatArray, *, skill: str) -> Ha
             continue
         for sign in (1.0, -1.0):
             a = sign * obj.axis(axis)
-            score = float(a @ to_object)
-            if best is None or score > best[0]:
-                best = (score, a, axis)
-    if best is None:
+            faces.append((float(a @ to_object), a, axis))
+    if not faces:
         raise PlanningError(
             f"{skill}: no graspable face pair: widths {widths[1]:.2f} m and {widths[0]:.2f} m are outside the hands' span "
             f"[{MIN_GRASP_WIDTH}, {MAX_GRASP_WIDTH}] m"
         )
-    _, approach, axis = best
+    # Best first; ties keep the order above (the first face found wins, as it always has).
+    faces.sort(key=lambda f: -f[0])
+    return [_box_grasp(obj, approach, axis) for _, approach, axis in faces]
+
+
+def _box_grasp(obj: ObjectGeometry, approach: FloatArray, axis: int) -> HandAnchor:
+    """The grasp of a box approached along ``approach`` (its axis ``axis``, signed), the palms on the other two faces."""
     perp = 1 - axis
     side = np.array([-approach[1], approach[0]])
     # The object axis `perp` points to the robot's left or right: pick the face on the left for the left hand.

@@ -33,7 +33,7 @@ from oc_drake.planning.anchors import (
     SQUEEZE_DEPTH,
     HandAnchor,
     ObjectGeometry,
-    grasp_anchor,
+    grasp_anchors,
     half_depth,
     heading,
     hold_distance,
@@ -47,7 +47,7 @@ from oc_drake.planning.keyframes import KeyframeBuilder
 from oc_drake.planning.landing import box_corners, landing_pose
 from oc_drake.planning.locomotion import Stance, walk_phases
 from oc_drake.planning.routes import prop_footprints, route
-from oc_drake.planning.supports import clear_of_support, support_height, support_under
+from oc_drake.planning.supports import SUPPORT_CLEARANCE, clear_of_support, support_height, support_under
 from oc_drake.reference import Keyframe, Phase, Reference, time_phase
 from oc_drake.rolling import GRAVITY, ROLLING_RESISTANCE
 from oc_drake.spatial import rotation_to_quat, wrap_angle, yaw_of_quat, yaw_quaternion, yaw_rotation
@@ -95,6 +95,10 @@ HANDS_AT_OBJECT = 0.1
 """The hands' midpoint within this much (m) beyond an object's largest half extent from its centre: the hands are at it."""
 MAX_GRASP_HEIGHT = 1.25
 """Highest palm target the G1 can reach, m; above it a plan is refused before any IK."""
+STANCE_PROP_MARGIN_M = SUPPORT_CLEARANCE - 0.01
+"""A grasp stance closer than this to a static prop's footprint is blocked (`SkillPhases.grasp_anchor`), m.
+
+Just under `SUPPORT_CLEARANCE`, so the stance in front of the table an object stands on is not blocked."""
 PLACE_AGAIN_MAX_DISTANCE = 0.25
 """A box held low over its support is put down again (`SkillPhases.replace_held`) when it would land at most this far off its target, m."""
 PLACE_AGAIN_CLEARANCE = 0.02
@@ -194,12 +198,25 @@ class SkillPhases:
     # carry-box, relocate-ball
 
     def grasp_anchor(self, obj: ObjectGeometry, robot_xy: FloatArray, skill: str) -> HandAnchor:
-        """The grasp's anchor: faces chosen from the approach direction (or, without face choice, the -x side)."""
-        if self.config.face_choice:
-            return grasp_anchor(obj, robot_xy, skill=skill)
-        # Ablation: always approach along the object's +x axis (stand on its -x side).
-        fake_robot = obj.position[:2] - obj.axis(0) * 2.0
-        return grasp_anchor(obj, fake_robot, skill=skill)
+        """The grasp's anchor: faces chosen from the approach direction (or, without face choice, the -x side).
+
+        The stance stands `SUPPORT_CLEARANCE` outside a table or shelf under the object, and the first
+        approach whose stance is not in a static prop's footprint (grown by `STANCE_PROP_MARGIN_M`) wins: a
+        box fallen beside a table is grasped from the side away from it. When every stance is blocked, the
+        best approach is kept and the approach walk or the keyframes will say what fails.
+        """
+        if not self.config.face_choice:
+            # Ablation: always approach along the object's +x axis (stand on its -x side).
+            robot_xy = obj.position[:2] - obj.axis(0) * 2.0
+        support = support_under(self.scene, obj)
+        candidates = [
+            replace(a, stance=clear_of_support(a.stance, a.approach, obj.position, support))
+            for a in grasp_anchors(obj, robot_xy, skill=skill)
+        ]
+        for anchor in candidates:
+            if not any(f.contains(anchor.stance, STANCE_PROP_MARGIN_M) for f in self._footprints):
+                return anchor
+        return candidates[0]
 
     def carry(self, start: Keyframe, obj: ObjectGeometry, goal: Goal) -> list[Phase]:
         """carry-box, relocate-ball: approach, crouch_grasp, lift, then `transport_and_place`."""
@@ -211,8 +228,6 @@ class SkillPhases:
                 f"{skill}: phase crouch_grasp: the grasp is {anchor.left_palm[2]:.2f} m high, above the {MAX_GRASP_HEIGHT} m the G1 reaches"
             )
         object_pose = start.object_poses[0]
-        stance_xy = clear_of_support(anchor.stance, anchor.approach, obj.position, support_under(self.scene, obj))
-        anchor = replace(anchor, stance=stance_xy)
         phases = self.approach(start, obj, Stance(anchor.stance, anchor.yaw))
         current = phases[-1].end if phases else start
         stance_xy, yaw = anchor.stance, anchor.yaw

@@ -437,6 +437,31 @@ def test_a_walk_to_a_box_behind_a_table_goes_round_the_table():
     assert min(_pelvis_outside(ref, k, footprint) for k in range(ref.num_frames)) > 0.1
 
 
+@pytest.mark.parametrize("box_yaw", [0.0, 0.6])
+def test_a_box_fallen_beside_a_table_is_grasped_from_the_side_away_from_the_table(box_yaw):
+    # Seen in the carry-box eval (seed 5150, episode 7): the box fell off its table and lay beside it,
+    # the robot on the table's side. The face nearest the robot put the grasp stance inside the
+    # table's footprint; the robot walked into the table and the monitor replanned every 28 s for 800 s.
+    from oc_drake.planning.routes import Footprint
+    from oc_drake.planning.skills import STANCE_PROP_MARGIN_M
+
+    q = [float(v) for v in yaw_quaternion(box_yaw)]
+    scene = scene_from_dict(
+        {
+            "robot": {"position": [0.0, 0.0], "yaw": 0.0},
+            "objects": [
+                {"name": "table", "kind": "table", "size": [0.7, 0.7, 0.5], "pose": {"position": [1.0, 0.0, 0.25]}},
+                {"name": "box", "kind": "box", "size": [0.3, 0.3, 0.3], "pose": {"position": [1.6, 0.0, 0.15], "quaternion": q}},
+            ],
+        }
+    )
+    ref = _plan_scene(scene, Goal("carry-box", "box", np.array([0.0, -2.0])))
+    footprint = Footprint(np.array([1.0, 0.0]), 0.0, np.array([0.35, 0.35]))
+    grasp = dict(_phase_runs(ref))["crouch_grasp"][0]
+    assert _pelvis_outside(ref, grasp, footprint) >= STANCE_PROP_MARGIN_M
+    assert min(_pelvis_outside(ref, k, footprint) for k in range(ref.num_frames)) > 0.1
+
+
 @pytest.mark.parametrize("seed", [0, 3])
 def test_a_kick_swings_through_the_ball_at_speed_and_the_plan_rolls_the_ball_to_the_goal(seed):
     from oc_drake.planning.skills import KICK_DECELERATION, KICK_SPEED_GAIN, kick_speed
