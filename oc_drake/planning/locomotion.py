@@ -66,6 +66,15 @@ TURN_FIRST_MIN_DISTANCE_M: float = 0.05
 """Goals closer than this are reached without turning toward them first, m."""
 TURN_FIRST_MIN_ANGLE_RAD: float = 0.5
 """Turn toward the path first only when it leaves the heading by more than this, rad."""
+LONG_WALK_M: float = 1.0
+"""A walk longer than this turns toward its path when it leaves the heading by more than `LONG_WALK_TURN_ANGLE_RAD`, m.
+
+Measured in the assisted loop (carry-box evals, seeds 7001 and 8001): three 3 to 4 m walks 0.32 to 0.41 rad off the
+heading fell. The torso kept up along the floor (within 3 cm) but sank and pitched forward step by step (in seed 7001
+episode 8, 0.27 m under its target and pitched 0.9 rad after 22 s). With the turn first, the same episodes walk to the
+box and succeed."""
+LONG_WALK_TURN_ANGLE_RAD: float = 0.15
+"""See `LONG_WALK_M`, rad."""
 SIDE_STEP_MAX_OFFSET_M: float = 0.3
 """Goals within this forward and lateral offset and with a matching heading are side-stepped, m."""
 MAX_WALK_DISTANCE_M: float = 30.0
@@ -270,7 +279,8 @@ def plan_footsteps(
     """Footsteps from ``start`` to ``goal``, both feet assumed at their places in ``start``.
 
     Turn in place toward the path when the goal is farther than `TURN_FIRST_MIN_DISTANCE_M`,
-    its direction leaves the start heading by more than `TURN_FIRST_MIN_ANGLE_RAD` and it is
+    its direction leaves the start heading by more than `TURN_FIRST_MIN_ANGLE_RAD` (by more than
+    `LONG_WALK_TURN_ANGLE_RAD` on a walk longer than `LONG_WALK_M`) and it is
     no short side step (forward and lateral offsets within `SIDE_STEP_MAX_OFFSET_M`, goal yaw
     within `TURN_FIRST_MIN_ANGLE_RAD` of the start yaw). Then walk the straight line in even
     steps (sideways and diagonally when there was no turn), the last one landing exactly at the
@@ -307,7 +317,8 @@ def plan_footsteps(
     heading = start.yaw
     if distance > TURN_FIRST_MIN_DISTANCE_M and not side_step:
         path_yaw = math.atan2(float(delta[1]), float(delta[0]))
-        if abs(wrap_angle(path_yaw - start.yaw)) > TURN_FIRST_MIN_ANGLE_RAD:
+        threshold = LONG_WALK_TURN_ANGLE_RAD if distance > LONG_WALK_M else TURN_FIRST_MIN_ANGLE_RAD
+        if abs(wrap_angle(path_yaw - start.yaw)) > threshold:
             plan.turn(start.position, start.yaw, path_yaw)
             heading = path_yaw
     plan.walk(start.position, goal.position, heading)

@@ -118,7 +118,8 @@ def test_stance_from_feet_is_the_midpoint_and_mean_heading():
 # Footsteps
 
 GOALS = [
-    ((0.0, 0.0, 0.0), (1.5, 0.5, 1.0)),  # diagonal (path within 0.5 rad of the heading), then turn
+    ((0.0, 0.0, 0.0), (0.8, 0.25, 1.0)),  # diagonal (a short walk within 0.5 rad of the heading), then turn
+    ((0.0, 0.0, 0.0), (1.5, 0.5, 1.0)),  # a long walk 0.32 rad off the heading: turn toward the path first
     ((0.0, 0.0, 0.0), (0.5, 1.5, 1.0)),  # turn toward the path first
     ((0.0, 0.0, 0.0), (0.0, 0.2, 0.0)),  # side step left
     ((0.0, 0.0, 0.0), (0.05, -0.25, 0.1)),  # side step right
@@ -540,3 +541,21 @@ def test_the_dynamic_walk_is_the_default_and_unchanged_by_the_weight_shift_optio
     assert len(phases) == len(phases_default)
     np.testing.assert_array_equal(reference.joint_positions, reference_default.joint_positions)
     np.testing.assert_array_equal(reference.pelvis_position, reference_default.pelvis_position)
+
+
+@pytest.mark.parametrize(
+    ("goal_xy", "turns_first"),
+    [((0.8, 0.25), False), ((1.5, 0.5), True), ((3.0, 1.0), True), ((3.0, 0.3), False), ((0.3, 0.9), True)],
+)
+def test_a_long_walk_off_the_heading_turns_toward_its_path_first(goal_xy, turns_first):
+    # Three 3 to 4 m walks 0.32 to 0.41 rad off the heading fell in the assisted loop: the torso sank
+    # and pitched forward step by step. Short diagonal walks (under `LONG_WALK_M`) stay diagonal.
+    from oc_drake.planning.locomotion import LONG_WALK_M, LONG_WALK_TURN_ANGLE_RAD
+
+    goal = Stance(np.array(goal_xy), 0.0)
+    steps = plan_footsteps(Stance(np.zeros(2), 0.0), goal)
+    first = steps[0]
+    turned = abs(wrap_angle(first.yaw)) > 1e-6
+    assert turned == turns_first
+    angle = abs(np.arctan2(goal_xy[1], goal_xy[0]))
+    assert turns_first == (angle > (LONG_WALK_TURN_ANGLE_RAD if np.hypot(*goal_xy) > LONG_WALK_M else 0.5))
