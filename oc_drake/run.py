@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -71,8 +72,47 @@ GIVE_UP_FAILED_PLANS = 20
 a failed plan is retried `oc_drake.replanning.REPLAN_RETRY_TICKS` later, so at least 10 s of simulated time of
 retries): CF-Gen cannot plan from where the robot and the objects are, and trying on to the time limit only costs
 wall time."""
+GIVE_UP_STALLED_S = 300.0
+"""A run ends, failed, once the current stage's object has come no nearer its target (by `GIVE_UP_PROGRESS_M`) for
+this long, s (`StallWatch`): its plans succeed, but the robot cannot carry them out (a box fallen under a shelf's
+board, a robot walking into a table). Successful carry-box episodes take at most about 270 s in all (evals of
+2026-12-25), so a stage that has not moved its object 5 cm nearer in 300 s is stuck."""
+GIVE_UP_PROGRESS_M = 0.05
+"""See `GIVE_UP_STALLED_S`, m."""
 CHUNK_S = 0.1
 """Simulated time per `Simulator.AdvanceTo` call of the run loop (progress bar, disturbances, the end check), s."""
+
+
+@dataclass
+class StallWatch:
+    """Whether the current stage's object has come no nearer its target for a while (`GIVE_UP_STALLED_S`).
+
+    `update` takes the time, the stage being worked on and its object's distance from the target. A new stage (or
+    the same one again after another) starts the watch afresh; within a stage, only a distance `progress_m` under
+    the best so far counts as progress.
+    """
+
+    stalled_s: float = GIVE_UP_STALLED_S
+    progress_m: float = GIVE_UP_PROGRESS_M
+    stage: int | None = None
+    best: float = float("inf")
+    since: float = 0.0
+
+    def update(self, t: float, stage: int, distance: float) -> bool:
+        """Record ``distance`` (m) for ``stage`` at ``t`` (s); whether the stage has stalled."""
+        if stage != self.stage:
+            self.stage, self.best, self.since = stage, distance, t
+            return False
+        if distance < self.best - self.progress_m:
+            self.best, self.since = distance, t
+        return t - self.since >= self.stalled_s - 1e-9
+
+
+def stage_distance(task: Task, stage: int, objects: ObjectStates) -> float:
+    """How far (x, y) stage ``stage``'s object is from its target, m."""
+    st = task.stages[stage]
+    xy = objects.poses[objects.names.index(st.object), :2]
+    return float(np.linalg.norm(xy - np.asarray(st.target.position_xy)))
 
 
 def final_object_error(task: Task, objects_names: tuple[str, ...], poses: np.ndarray) -> float:
@@ -220,6 +260,7 @@ def run_task(
             done_at = None
             transport_since: float | None = None
             fallen_since: float | None = None
+            stall = StallWatch(GIVE_UP_STALLED_S, GIVE_UP_PROGRESS_M)
             t = 0.0
             while t < max_time_s - 1e-9 and stop.signal is None:
                 step = min(CHUNK_S, max_time_s - t)
@@ -238,6 +279,15 @@ def run_task(
                     last = status.events[-1][1].removeprefix(FAILED_PREFIX)
                     gave_up = f"planning failed {status.consecutive_failures} times in a row (last: {last})"
                     break
+                if isinstance(task, Task) and not status.done:
+                    objects = loop.cf_gen.objects_input.Eval(cf_context)
+                    if stall.update(t, status.stage, stage_distance(task, status.stage, objects)):
+                        st = task.stages[status.stage]
+                        gave_up = (
+                            f"no progress: stage {status.stage} ({st.skill} {st.object}) brought its object no "
+                            f"{GIVE_UP_PROGRESS_M * 100:.0f} cm nearer its target in {GIVE_UP_STALLED_S:.0f} s"
+                        )
+                        break
                 if executor != "kinematic":
                     if not robot_fallen(loop.cf_gen.robot_input.Eval(cf_context).state):
                         fallen_since = None

@@ -358,7 +358,8 @@ def count_drops(time_s: np.ndarray, heights: np.ndarray) -> int:
 def failure_cause(record: dict[str, Any], summary: dict[str, Any], max_time_s: float | None = None) -> str | None:
     """Why an episode failed, in a few words (``None`` for a success), first cause first.
 
-    ``gave up: fell`` / ``gave up: planning`` (`oc_drake.run.GIVE_UP_FALLEN_S`, `GIVE_UP_FAILED_PLANS`),
+    ``gave up: fell`` / ``gave up: planning`` / ``gave up: no progress`` (`oc_drake.run.GIVE_UP_FALLEN_S`,
+    `GIVE_UP_FAILED_PLANS`, `GIVE_UP_STALLED_S`),
     ``robot not upright``, ``stages not complete at the time limit`` (``max_time_s``), ``stages undone
     after CF-Gen's task complete`` (the run ended when CF-Gen saw every stage done, and at the end one
     was not), ``objects not at rest``, else ``not at the goal``.
@@ -369,7 +370,9 @@ def failure_cause(record: dict[str, Any], summary: dict[str, Any], max_time_s: f
         return "error: summary"
     gave_up = summary.get("gave_up")
     if gave_up:
-        return "gave up: fell" if "fell" in gave_up else "gave up: planning"
+        if "fell" in gave_up:
+            return "gave up: fell"
+        return "gave up: no progress" if gave_up.startswith("no progress") else "gave up: planning"
     if summary.get("robot_upright") is False or summary.get("upright_throughout") is False:
         return "robot not upright" if summary.get("robot_upright") is False else "robot fell and rose"
     if not summary.get("stages_complete"):

@@ -104,6 +104,7 @@ def test_drops_are_fast_falls_not_placements():
     [
         ({"gave_up": "the robot fell: on the floor from 3.0 s on"}, "gave up: fell"),
         ({"gave_up": "planning failed 20 times in a row (last: x)"}, "gave up: planning"),
+        ({"gave_up": "no progress: stage 0 (carry-box box) brought its object no 5 cm nearer"}, "gave up: no progress"),
         ({"robot_upright": False, "stages_complete": True}, "robot not upright"),
         ({"robot_upright": True, "stages_complete": False, "sim_time_s": 900.0}, "stages not complete at the time limit"),
         ({"robot_upright": True, "stages_complete": False, "sim_time_s": 366.0}, "stages undone after CF-Gen's task complete"),

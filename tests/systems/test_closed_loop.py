@@ -80,6 +80,34 @@ def test_a_disturbed_carry_is_replanned_and_still_succeeds_kinematically(kind, t
     assert summary["success"], summary
 
 
+def test_the_stall_watch_counts_only_progress_within_a_stage():
+    from oc_drake.run import StallWatch
+
+    w = StallWatch(stalled_s=10.0, progress_m=0.05)
+    assert not w.update(0.0, 0, 2.0)
+    assert not w.update(9.9, 0, 1.97)  # 3 cm is no progress
+    assert w.update(10.0, 0, 1.96)
+    assert not w.update(10.1, 0, 1.9)  # 10 cm nearer: the watch starts again
+    assert not w.update(19.0, 0, 1.95)  # farther again: the best stays
+    assert w.update(20.1, 0, 1.88)
+    assert not w.update(20.2, 1, 3.0)  # a new stage starts afresh
+    assert not w.update(30.1, 0, 1.0)  # and back to stage 0: afresh too
+    assert w.update(40.1, 0, 1.0)
+
+
+def test_a_run_whose_stage_makes_no_progress_gives_up(tmp_path, monkeypatch):
+    # The kinematic carry walks to the box for its first 20 s: the box does not move, which the
+    # watch (shortened to 3 s here) reads as a stalled stage.
+    import oc_drake.run as run_module
+
+    monkeypatch.setattr(run_module, "GIVE_UP_STALLED_S", 3.0)
+    scene, task = _task("carry-box", 0)
+    summary = run_task(scene, task, executor="kinematic", out_dir=tmp_path, seed=0, max_time_s=20.0, progress=False)
+    assert summary["gave_up"].startswith("no progress: stage 0 (carry-box box)")
+    assert summary["success"] is False
+    assert summary["sim_time_s"] == pytest.approx(3.0, abs=0.11)
+
+
 def test_a_run_whose_replans_keep_failing_gives_up(tmp_path, monkeypatch):
     from oc_drake.errors import PlanningError
     from oc_drake.planning.task_planner import TaskPlanner
