@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from oc_drake.errors import PlanningError
 from oc_drake.models import g1
 from oc_drake.models.objects import combined_friction
-from oc_drake.models.scene import SceneSpec
+from oc_drake.models.scene import ObjectSpec, SceneSpec
 from oc_drake.planning.anchors import (
     PRE_GRASP_CLEARANCE,
     SQUEEZE_DEPTH,
@@ -47,7 +47,7 @@ from oc_drake.planning.keyframes import KeyframeBuilder
 from oc_drake.planning.landing import box_corners, landing_pose
 from oc_drake.planning.locomotion import Stance, walk_phases
 from oc_drake.planning.routes import prop_footprints, route
-from oc_drake.planning.supports import SUPPORT_CLEARANCE, clear_of_support, support_height, support_under
+from oc_drake.planning.supports import SUPPORT_CLEARANCE, clear_of_support, exit_distance, support_height, support_under
 from oc_drake.reference import Keyframe, Phase, Reference, time_phase
 from oc_drake.rolling import GRAVITY, ROLLING_RESISTANCE
 from oc_drake.spatial import rotation_to_quat, wrap_angle, yaw_of_quat, yaw_quaternion, yaw_rotation
@@ -95,6 +95,11 @@ HANDS_AT_OBJECT = 0.1
 """The hands' midpoint within this much (m) beyond an object's largest half extent from its centre: the hands are at it."""
 MAX_GRASP_HEIGHT = 1.25
 """Highest palm target the G1 can reach, m; above it a plan is refused before any IK."""
+RAISED_SUPPORT_CLEARANCE = 0.25
+"""Where the hands hang under a support's top, the grasp stance stands this far outside its footprint, m
+(`SkillPhases.carry`): far enough that the hands, hanging up to 0.2 m ahead of the pelvis, stay outside it."""
+RAISE_MARGIN_M = 0.03
+"""The raised hands clear a support's top and its near edge by this much, m (`SkillPhases.carry`)."""
 STANCE_PROP_MARGIN_M = SUPPORT_CLEARANCE - 0.01
 """A grasp stance closer than this to a static prop's footprint is blocked (`SkillPhases.grasp_anchor`), m.
 
@@ -228,10 +233,57 @@ class SkillPhases:
                 f"{skill}: phase crouch_grasp: the grasp is {anchor.left_palm[2]:.2f} m high, above the {MAX_GRASP_HEIGHT} m the G1 reaches"
             )
         object_pose = start.object_poses[0]
+        kf = self.keyframes
         phases = self.approach(start, obj, Stance(anchor.stance, anchor.yaw))
         current = phases[-1].end if phases else start
-        stance_xy, yaw = anchor.stance, anchor.yaw
+        support = support_under(self.scene, obj)
+        if support is not None and self._hands_under(current, support):
+            # The hands hang under the support's top at the stance: stand further back, raise them clear of
+            # the top, then reach over it. Where that reach fails, the grasp as it was.
+            back = replace(
+                anchor,
+                stance=clear_of_support(
+                    anchor.stance, anchor.approach, obj.position, support, clearance=RAISED_SUPPORT_CLEARANCE
+                ),
+            )
+            try:
+                raised_phases = self.approach(start, obj, Stance(back.stance, back.yaw))
+                raised_current = raised_phases[-1].end if raised_phases else start
+                lifted = kf.hands_keyframe(
+                    raised_current, back.yaw, self._hands_raised(back, obj, support), skill=skill,
+                    phase="crouch_grasp", object_pose=object_pose, balanced=True,
+                )  # fmt: skip
+                raised_phases.append(Phase("crouch_grasp", lifted, HANDS_OFF))
+                return raised_phases + self._grasp_and_carry(lifted, obj, goal, back, object_pose)
+            except PlanningError:
+                pass
+        return phases + self._grasp_and_carry(current, obj, goal, anchor, object_pose)
+
+    def _hands_under(self, kf: Keyframe, support: ObjectSpec) -> bool:
+        """Whether a hand of ``kf`` hangs lower than `RAISE_MARGIN_M` above ``support``'s top (its sphere's bottom).
+
+        Then the hands, moving up and forward to the pre-grasp together, would meet the support's edge
+        from below (seen: carry-box seed 9393 episode 4, a 0.67 m table).
+        """
+        top = float(support.pose.position[2] + support.half_extents[2])
+        return any(float(p[2]) - g1.HAND_SPHERE_RADIUS < top + RAISE_MARGIN_M for p in self.keyframes.palms(kf))
+
+    def _hands_raised(self, anchor: HandAnchor, obj: ObjectGeometry, support: ObjectSpec) -> HandAnchor:
+        """The pre-grasp palms pulled back over the support's near edge and `RAISE_MARGIN_M` higher."""
+        pre = anchor.offset(PRE_GRASP_CLEARANCE)
+        mid = (pre.left_palm + pre.right_palm) / 2
+        back = exit_distance(anchor.approach, mid, support) + g1.HAND_SPHERE_RADIUS + RAISE_MARGIN_M
+        shift = np.array([*(-anchor.approach * back), RAISE_MARGIN_M])
+        return replace(pre, left_palm=pre.left_palm + shift, right_palm=pre.right_palm + shift, tangents=None)
+
+    def _grasp_and_carry(
+        self, current: Keyframe, obj: ObjectGeometry, goal: Goal, anchor: HandAnchor, object_pose: FloatArray
+    ) -> list[Phase]:
+        """From standing at ``anchor``'s stance: crouch_grasp, lift, then `transport_and_place`."""
+        skill = goal.skill
         kf = self.keyframes
+        stance_xy, yaw = anchor.stance, anchor.yaw
+        phases: list[Phase] = []
         pre = kf.hands_keyframe(
             current,
             yaw,

@@ -85,8 +85,26 @@ def support_under(scene: SceneSpec, obj: ObjectGeometry) -> ObjectSpec | None:
     return None
 
 
-def clear_of_support(stance_xy: FloatArray, approach: FloatArray, centre: FloatArray, prop: ObjectSpec | None) -> FloatArray:
-    """``stance_xy`` moved back along ``-approach`` until the pelvis is `SUPPORT_CLEARANCE` outside the prop's footprint.
+def exit_distance(approach: FloatArray, centre: FloatArray, prop: ObjectSpec) -> float:
+    """How far from ``centre`` (x, y) a ray along ``-approach`` leaves the prop's footprint, m."""
+    R = prop.pose.rotation[:2, :2]
+    h = np.array(prop.half_extents[:2])
+    c = R.T @ (np.asarray(centre[:2]) - np.array(prop.pose.position[:2]))  # object centre, prop frame
+    d = R.T @ (-np.asarray(approach))  # backwards, prop frame
+    with np.errstate(divide="ignore", invalid="ignore"):  # d == 0 (the ray parallel to two faces): inf there
+        t = np.where(np.abs(d) > 1e-9, (np.sign(d) * h - c) / d, np.inf)
+    return float(np.min(t))
+
+
+def clear_of_support(
+    stance_xy: FloatArray,
+    approach: FloatArray,
+    centre: FloatArray,
+    prop: ObjectSpec | None,
+    *,
+    clearance: float = SUPPORT_CLEARANCE,
+) -> FloatArray:
+    """``stance_xy`` moved back along ``-approach`` until the pelvis is ``clearance`` outside the prop's footprint.
 
     A table or shelf under the object must not be where the robot's legs are; the hands then reach
     further, and the keyframe IK refuses a stance it cannot reach from.
@@ -96,19 +114,20 @@ def clear_of_support(stance_xy: FloatArray, approach: FloatArray, centre: FloatA
         approach: (2,) unit direction from the stance toward the object.
         centre: (2,) or (3,) the object's (or the palms') centre, m.
         prop: the prop under it, or ``None`` (then ``stance_xy`` is returned as it is).
+        clearance: how far outside the footprint, m (`SUPPORT_CLEARANCE` by default).
     """
     if prop is None:
         return stance_xy
-    R = prop.pose.rotation[:2, :2]
-    h = np.array(prop.half_extents[:2])
-    c = R.T @ (np.asarray(centre[:2]) - np.array(prop.pose.position[:2]))  # object centre, prop frame
-    d = R.T @ (-np.asarray(approach))  # backwards, prop frame
-    with np.errstate(divide="ignore", invalid="ignore"):  # d == 0 (the ray parallel to two faces): inf there
-        t = np.where(np.abs(d) > 1e-9, (np.sign(d) * h - c) / d, np.inf)
-    exit_distance = float(np.min(t))  # where the backward ray leaves the footprint
-    required = exit_distance + SUPPORT_CLEARANCE
+    required = exit_distance(approach, centre, prop) + clearance
     current = float((np.asarray(centre[:2]) - stance_xy) @ approach)
     return stance_xy if current >= required else np.asarray(centre[:2]) - approach * required
 
 
-__all__: Sequence[str] = ("SUPPORT_CLEARANCE", "check_target_free", "clear_of_support", "support_height", "support_under")
+__all__: Sequence[str] = (
+    "SUPPORT_CLEARANCE",
+    "check_target_free",
+    "clear_of_support",
+    "exit_distance",
+    "support_height",
+    "support_under",
+)

@@ -437,6 +437,40 @@ def test_a_walk_to_a_box_behind_a_table_goes_round_the_table():
     assert min(_pelvis_outside(ref, k, footprint) for k in range(ref.num_frames)) > 0.1
 
 
+@pytest.mark.parametrize(("table_height", "robot_yaw"), [(0.67, 0.0), (0.62, 2.0), (0.45, 0.0)])
+def test_no_hand_passes_under_the_top_of_the_table_a_box_is_grasped_from(table_height, robot_yaw):
+    # Seen in the carry-box eval (seed 9393, episode 4, a 0.67 m table): at the stance the hands hung
+    # under the table's top, rose into its edge on the way to the pre-grasp and stayed 19 cm low; the
+    # lift then flipped the box onto the table, out of reach. Where the hands hang lower than the top
+    # the robot now stands further back and raises them first.
+    from oc_drake.planning.routes import Footprint
+
+    table_xy = np.array([1.6, 0.3])
+    box_size = [0.3, 0.25, 0.22]
+    box_xy = table_xy - np.array([0.35 - box_size[0] / 2 - 0.02, 0.0])  # near the edge that faces the robot
+    scene = scene_from_dict(
+        {
+            "robot": {"position": [0.0, 0.0], "yaw": robot_yaw},
+            "objects": [
+                {
+                    "name": "table",
+                    "kind": "table",
+                    "size": [0.7, 0.7, table_height],
+                    "pose": {"position": [*table_xy, table_height / 2]},
+                },
+                {"name": "box", "kind": "box", "size": box_size, "pose": {"position": [*box_xy, table_height + box_size[2] / 2]}},
+            ],
+        }
+    )
+    ref = _plan_scene(scene, Goal("carry-box", "box", np.array([-1.0, 1.0])))
+    footprint = Footprint(table_xy, 0.0, np.array([0.35, 0.35]))
+    lift = dict(_phase_runs(ref))["lift"][0]
+    for k in range(lift):
+        for palm in _palms(ref, k):
+            if footprint.contains(palm[:2], g1.HAND_SPHERE_RADIUS):
+                assert palm[2] - g1.HAND_SPHERE_RADIUS >= table_height - 1e-3, (k, palm)
+
+
 @pytest.mark.parametrize("box_yaw", [0.0, 0.6])
 def test_a_box_fallen_beside_a_table_is_grasped_from_the_side_away_from_the_table(box_yaw):
     # Seen in the carry-box eval (seed 5150, episode 7): the box fell off its table and lay beside it,
