@@ -48,16 +48,19 @@ def mujoco_rolling_friction(radius: float) -> float:
     return ROLLING_RESISTANCE * radius
 
 
-def rolling_resistance_force(position: ArrayLike, velocity: ArrayLike, radius: float, mass: float) -> FloatArray:
+def rolling_resistance_force(
+    position: ArrayLike, velocity: ArrayLike, radius: float, mass: float, surface_z: float = 0.0
+) -> FloatArray:
     """(3,) world force, N, on the centre of a ball at ``position`` moving at ``velocity`` (both (3,), world, m, m/s).
 
-    Zero unless the ball lies on the floor (its lowest point within `FLOOR_MARGIN_M` of z = 0); there
-    ``-C_rr m g`` along its horizontal velocity, scaled down linearly below `SPEED_EPS_M_S`.
+    Zero unless the ball lies on the surface at height ``surface_z`` (the floor, 0, or the top of a box,
+    `surface_under`): its lowest point within `FLOOR_MARGIN_M` of it; there ``-C_rr m g`` along its
+    horizontal velocity, scaled down linearly below `SPEED_EPS_M_S`.
     """
     p = np.asarray(position, dtype=np.float64)
     v = np.asarray(velocity, dtype=np.float64)
     force = np.zeros(3)
-    if p[2] - radius > FLOOR_MARGIN_M:
+    if abs(p[2] - radius - surface_z) > FLOOR_MARGIN_M:
         return force
     speed = float(np.hypot(v[0], v[1]))
     if speed == 0.0:
@@ -67,10 +70,12 @@ def rolling_resistance_force(position: ArrayLike, velocity: ArrayLike, radius: f
     return force
 
 
-def spin_resistance_torque(position: ArrayLike, angular_velocity: ArrayLike, radius: float, mass: float) -> FloatArray:
+def spin_resistance_torque(
+    position: ArrayLike, angular_velocity: ArrayLike, radius: float, mass: float, surface_z: float = 0.0
+) -> FloatArray:
     """(3,) world torque, N m, on a ball at ``position`` spinning at ``angular_velocity`` (both (3,), world, m, rad/s).
 
-    Zero unless the ball lies on the floor (as `rolling_resistance_force`); there
+    Zero unless the ball lies on the surface at ``surface_z`` (as `rolling_resistance_force`); there
     ``-TORSIONAL_FRICTION_M m g`` about world z against the spin's z component, scaled down linearly
     below `SPIN_EPS_RAD_S`. Drake's point contact has no torsional friction: a kicked ball went on
     spinning where it stopped (1 to 3 rad/s for minutes), which no task's rest test accepts; MuJoCo's
@@ -79,7 +84,37 @@ def spin_resistance_torque(position: ArrayLike, angular_velocity: ArrayLike, rad
     p = np.asarray(position, dtype=np.float64)
     w = np.asarray(angular_velocity, dtype=np.float64)
     torque = np.zeros(3)
-    if p[2] - radius > FLOOR_MARGIN_M:
+    if abs(p[2] - radius - surface_z) > FLOOR_MARGIN_M:
         return torque
     torque[2] = -TORSIONAL_FRICTION_M * mass * GRAVITY * float(np.clip(w[2] / SPIN_EPS_RAD_S, -1.0, 1.0))
     return torque
+
+
+LEVEL_COS = 0.985
+"""A box's face is level when its normal is within about 10 degrees of vertical (the cosine)."""
+
+
+def surface_under(position: ArrayLike, radius: float, boxes: list[tuple[FloatArray, FloatArray, FloatArray]]) -> float:
+    """The height of the surface a ball at ``position`` (m, world) rests on: the top of a box under it, or the floor, 0.
+
+    ``boxes`` are (centre (3,), rotation (3, 3), half extents (3,)) in the world frame. A box counts when one of its
+    faces is level (`LEVEL_COS`), its top lies within `FLOOR_MARGIN_M` of the ball's lowest point, and the ball's
+    centre lies over that face. Drake's point contact lets a ball roll across a box's top as freely as across the
+    floor (a ball put onto a pushed box rolled off it at 0.1 m/s); MuJoCo's ``condim`` 6 resists rolling on every
+    contact of the ball, so both resist on the box too.
+    """
+    p = np.asarray(position, dtype=np.float64)
+    bottom = float(p[2]) - radius
+    for centre, rotation, half in boxes:
+        up = np.abs(rotation[2])  # |cos| of each box axis to world z
+        axis = int(np.argmax(up))
+        if up[axis] < LEVEL_COS:
+            continue
+        top = float(centre[2]) + float(half[axis]) * float(up[axis])
+        if abs(bottom - top) > FLOOR_MARGIN_M:
+            continue
+        local = rotation.T @ (p - np.asarray(centre))
+        others = [i for i in range(3) if i != axis]
+        if all(abs(float(local[i])) <= float(half[i]) for i in others):
+            return top
+    return 0.0

@@ -49,7 +49,7 @@ def _start(ball) -> tuple[np.ndarray, np.ndarray]:
     return p, np.array([0.0, SPEED / ball.size[0], 0.0])
 
 
-def _drake_ball(scene, ball, position: np.ndarray, angular: np.ndarray, linear: np.ndarray, *, resist: bool):  # type: ignore[no-untyped-def]
+def _drake_ball(scene, ball, position: np.ndarray, angular: np.ndarray, linear: np.ndarray, *, resist: bool, tables=None):  # type: ignore[no-untyped-def]
     """A Drake simulator of ``scene`` (with `RollingResistance` on the ball when ``resist``), the ball set at
     ``position`` moving at ``angular``, ``linear`` (world); returns (simulator, plant, context, body)."""
     from pydrake.math import RigidTransform
@@ -63,7 +63,9 @@ def _drake_ball(scene, ball, position: np.ndarray, angular: np.ndarray, linear: 
     plant = drake.plant
     if resist:
         rolling = drake.builder.AddSystem(
-            RollingResistance(plant=plant, balls={ball.name: (drake.objects[ball.name], ball.size[0], ball.mass)})
+            RollingResistance(
+                plant=plant, balls={ball.name: (drake.objects[ball.name], ball.size[0], ball.mass)}, fixed_boxes=tables
+            )
         )
         drake.builder.Connect(plant.get_body_poses_output_port(), rolling.body_poses_input)
         drake.builder.Connect(plant.get_body_spatial_velocities_output_port(), rolling.body_velocities_input)
@@ -170,3 +172,65 @@ def test_a_ball_spun_on_the_floor_stops_alike_in_drake_and_in_mujoco():
         if abs(data.time / 0.05 - round(data.time / 0.05)) < 1e-6:
             samples.append((data.time, float(data.qvel[va + 5])))
     assert _spin_decay_time(samples) == pytest.approx(_spin_decay_time(decay[True]), abs=0.15)
+
+
+def test_surface_under_finds_the_level_top_a_ball_rests_on():
+    from oc_drake.rolling import surface_under
+    from oc_drake.spatial import quat_to_rotation, yaw_quaternion
+
+    r = 0.14
+    box = (np.array([1.0, 0.0, 0.225]), quat_to_rotation(yaw_quaternion(0.7)), np.array([0.25, 0.15, 0.225]))
+    assert surface_under([1.0, 0.05, 0.45 + r], r, [box]) == pytest.approx(0.45)
+    assert surface_under([1.0, 0.05, 0.45 + r + 0.02], r, [box]) == 0.0  # above it, in the air
+    assert surface_under([1.5, 0.5, r], r, [box]) == 0.0  # on the floor beside it
+    tipped = (box[0], quat_to_rotation(np.array([np.cos(0.2), np.sin(0.2), 0.0, 0.0])), box[2])  # rolled 23 degrees
+    assert surface_under([1.0, 0.05, 0.45 + r], r, [tipped]) == 0.0
+    on_side = (np.array([1.0, 0.0, 0.15]), quat_to_rotation(np.array([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0])), box[2])
+    assert surface_under([1.0, 0.1, 0.3 + r], r, [on_side]) == pytest.approx(0.3)  # its y face up, 0.3 m high
+
+
+def test_a_ball_rolled_across_a_table_slows_alike_in_drake_and_in_mujoco():
+    # A ball put onto a pushed box (push-relocate) rolled off it at 0.1 m/s: the resistance applied on the
+    # floor alone. MuJoCo's condim 6 contact resists on every contact of the ball; Drake now does on a box's top.
+    import mujoco
+
+    from oc_drake.models.mujoco_builder import build_mujoco_model, set_mujoco_initial_state
+    from oc_drake.models.scene import scene_from_dict
+
+    _, ball = _ball_scene()
+    r = ball.size[0]
+    scene = scene_from_dict(
+        {
+            "robot": {"position": [0.0, 0.0], "yaw": 0.0},
+            "objects": [
+                {"name": "table", "kind": "table", "size": [3.0, 1.0, 0.4], "pose": {"position": [4.0, 0.0, 0.2]}},
+                {"name": ball.name, "kind": "ball", "size": [r], "mass": ball.mass, "pose": {"position": [2.8, 0.0, 0.4 + r]}},
+            ],
+        }
+    )
+    (ball,) = [o for o in scene.movable_objects if o.kind == "ball"]
+    table = scene.object("table")
+    tables = [(np.asarray(table.pose.position), np.asarray(table.pose.rotation), np.asarray(table.half_extents))]
+    p0, w0 = np.array([2.8, 0.0, 0.4 + r]), np.array([0.0, SPEED / r, 0.0])
+    travelled = {}
+    for resist in (True, False):
+        simulator, plant, context, body = _drake_ball(
+            scene, ball, p0, w0, np.array([SPEED, 0.0, 0.0]), resist=True, tables=tables if resist else None
+        )
+        simulator.AdvanceTo(ROLL_S)
+        travelled[resist] = float(plant.EvalBodyPoseInWorld(context, body).translation()[0] - p0[0])
+    assert travelled[True] == pytest.approx(EXPECTED_M, rel=0.03)
+    assert travelled[False] == pytest.approx(SPEED * ROLL_S, rel=0.05)  # the floor's resistance alone: none up here
+    built = build_mujoco_model(scene)
+    model, data = built.model, mujoco.MjData(built.model)
+    set_mujoco_initial_state(built, data)
+    joint = model.joint(ball.name)
+    qa, va = joint.qposadr[0], joint.dofadr[0]
+    data.qpos[qa : qa + 3] = p0
+    data.qpos[qa + 3 : qa + 7] = [1.0, 0.0, 0.0, 0.0]
+    data.qvel[va : va + 3] = [SPEED, 0.0, 0.0]
+    data.qvel[va + 3 : va + 6] = w0
+    mujoco.mj_forward(model, data)
+    while data.time < ROLL_S - 1e-9:
+        mujoco.mj_step(model, data)
+    assert data.qpos[qa] - p0[0] == pytest.approx(travelled[True], rel=0.03)

@@ -251,9 +251,20 @@ def _connect_forces(builder: DiagramBuilder, drake: DrakeScene, wrench: OutputPo
     balls = {
         o.name: (drake.objects[o.name], float(o.size[0]), float(o.mass)) for o in drake.spec.movable_objects if o.kind == "ball"
     }
+    # The box-shaped bodies a ball may rest on: movable boxes and suitcases, and the tables.
+    boxes = {
+        o.name: (drake.objects[o.name], np.asarray(o.half_extents))
+        for o in drake.spec.movable_objects
+        if o.kind in ("box", "suitcase")
+    }
+    tables = [
+        (np.asarray(o.pose.position), np.asarray(o.pose.rotation), np.asarray(o.half_extents))
+        for o in drake.spec.objects
+        if o.kind == "table"
+    ]
     sources = [] if wrench is None else [wrench]
     if balls:
-        rolling = builder.AddSystem(RollingResistance(plant=plant, balls=balls))
+        rolling = builder.AddSystem(RollingResistance(plant=plant, balls=balls, boxes=boxes, fixed_boxes=tables))
         rolling.set_name("rolling_resistance")
         builder.Connect(plant.get_body_poses_output_port(), rolling.body_poses_input)
         builder.Connect(plant.get_body_spatial_velocities_output_port(), rolling.body_velocities_input)
