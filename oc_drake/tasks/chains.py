@@ -103,7 +103,11 @@ def _draw(name: str, seed: int, rng: np.random.Generator) -> tuple[SceneSpec, Ta
         stages += [Stage("ball", "relocate-ball", pose(mark)), Stage("ball", "kick-ball", region(goal_xy, 0.6))]
     else:  # push-relocate
         box = spot((1.2, 1.5), (-0.2, 0.2))
-        objects.append(box_object("box", box, [0.3, 0.5, 0.45], yaw, mass=4.0))
+        # The paper pushes this box with Push Suitcase: a 4 kg box 0.3 m deep along the push with the floor's
+        # friction (0.8) tips before it slides under palms at 0.35 m or higher (0.15 m / (1.3 x 0.8) = 0.14 m
+        # is the highest push that slides it; measured, it tipped at every push). It slides on the suitcase's
+        # friction (0.2), 0.5 m deep along the push.
+        objects.append(box_object("box", box, [0.5, 0.3, 0.45], yaw, mass=4.0, kind="suitcase"))
         area = box + ahead * rng.uniform(0.8, 1.1)
         objects.append(ball_object("ball", spot((0.8, 1.2), (0.9, 1.3)), 0.14, mass=0.4))
         stages += [Stage("box", "push-suitcase", region(area, 0.2)), Stage("ball", "relocate-ball", region(area, 0.2), "box")]
