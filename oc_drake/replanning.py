@@ -287,12 +287,18 @@ class Replanner:
         before the plan's predicted roll has ended, is done then, not at the plan's end (seen:
         kick-ball seed 100, the ball at rest 0.16 m from its target for 40 s while the robot walked
         up to it and kicked it again).
+
+        Only a later stage (or none: the task done) counts. An earlier stage undone mid-plan waits for
+        the plan's end, the monitor or a phase check: a base box nudged to the edge of its tolerance by the
+        box put on it switched stack-boxes between its first two stages every few ticks, each switch a new
+        plan (seed 0 of the eval, 2026-12-25: 26 switches in 180 s, then a fall).
         """
         if ref.contacts[frame, :2].any() or not len(objects.names):
             return False
         if float(np.max(np.linalg.norm(objects.velocities[:, :3], axis=1))) >= SETTLED_SPEED_M_S:
             return False
-        return self.planner.current_stage(objects, status.reached) != status.stage
+        current = self.planner.current_stage(objects, status.reached)
+        return current is None or current > status.stage
 
     def _off_plan(self, ref: Reference, frame: int, objects: ObjectStates) -> bool:
         """Whether an object of ``ref`` is more than ``phase_check_deviation`` from its pose at ``frame``."""

@@ -501,3 +501,19 @@ def test_a_stage_complete_mid_plan_ends_when_its_objects_rest_and_the_hands_are_
     holding_core, holding_plan, holding_status = placing
     new, _ = holding_core.step(2, holding_plan, holding_status, SNAPSHOT, _objects(), False)
     assert new is None
+
+
+def test_an_earlier_stage_undone_mid_plan_does_not_switch_the_plan(fake):
+    # stack-boxes (eval seed 0): the base box, nudged by the box put on it, sat at the edge of its
+    # tolerance, and the replanner switched between the two stages every few ticks.
+    core = Replanner(planner=fake)
+    fake.current = 1
+    plan, status = core.initial(0, SNAPSHOT, _objects())
+    assert status.stage == 1
+    fake.calls.clear()
+    fake.current = 0  # stage 0's object is off its target again, everything at rest, the hands off
+    new, after = core.step(3, plan, status, SNAPSHOT, _objects(), False)
+    assert new is None and after.stage == 1 and fake.planned() == []
+    # At the plan's end the stage machine goes back to stage 0 (a stage undone by a later one).
+    new, after = core.step(FRAMES - 1, plan, after, SNAPSHOT, _objects(), False)
+    assert new is not None and after.stage == 0
