@@ -253,6 +253,32 @@ def test_push_stack_succeeds_in_physics_with_the_assisted_executor(seed, tmp_pat
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
+def test_push_relocate_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path):
+    """Push the box into its area, then put the ball onto it; the ball stays on the box's top (seed 1 rolled off before)."""
+    from oc_drake.tasks.chains import chain_scenario
+
+    scene, task = chain_scenario("push-relocate", seed)
+    summary = _assisted_success(scene, task, tmp_path, seed, 400.0)
+    assert summary["stages_complete"] and summary["objects_at_rest"]
+    log = read_run_log(tmp_path / "log.mcap")
+    ball = log.objects.poses[-1, log.objects.names.index("ball")]
+    box = log.objects.poses[-1, log.objects.names.index("box")]
+    assert ball[2] > 0.45 and np.linalg.norm(ball[:2] - box[:2]) < 0.25  # on the 0.45 m box, not on the floor
+
+
+@pytest.mark.slow
+def test_a_box_on_a_high_table_is_grasped_with_the_hands_raised_over_the_top_and_carried(tmp_path):
+    """Carry-box eval seed 9393 episode 4 (a 0.67 m table): the hands used to rise into the table's edge and flip the box."""
+    from oc_drake.evaluation.protocol import build, episode
+
+    scene, task = build(episode("carry-box", 9393, 4))
+    assert scene.object("table").size[2] > 0.65
+    summary = _assisted_success(scene, task, tmp_path, 0, 400.0)
+    assert summary["final_object_error_m"] < 0.1 and summary["robot_upright"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
 def test_kick_ball_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path):
     """The ball kicked (once or more) into its 0.6 m region, at rest there, the robot upright."""
     scene, task = _task("kick-ball", seed)
