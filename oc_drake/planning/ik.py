@@ -39,7 +39,14 @@ FloatArray = NDArray[np.float64]
 MAX_ITERATIONS = 20
 """SNOPT major iterations per keyframe solve (the paper's real-time budget)."""
 CONTINUATIONS = 1
-"""Solves that go on from where the last one stopped, when it stopped at `MAX_ITERATIONS` short of its targets."""
+"""Solves that go on from where the last one stopped, when it stopped at `MAX_ITERATIONS` near its targets."""
+CONTINUE_FEET_M = 0.01
+"""A solve goes on (`CONTINUATIONS`) only with every foot point within this of its target, m, ..."""
+CONTINUE_HANDS_M = 0.02
+"""... every palm point within this, m, ..."""
+CONTINUE_TILT_RAD = 0.06
+"""... and every sole within this of flat, rad. Farther misses seldom converge in 20 more iterations: going on from
+every one made push-suitcase plans 20 to 50 % slower (`oc-drake bench plan`, 2026-12-25), where most starts miss."""
 SOLE_POINTS = np.array([[-0.05, 0.0, g1.SOLE_Z], [0.12, 0.0, g1.SOLE_Z]])
 """Heel and toe points on each sole's midline, ankle-roll frame, m (two points fix position and yaw)."""
 PALM_NORMAL_LENGTH = 0.05
@@ -355,9 +362,10 @@ class KeyframeSolver:
             q = np.clip(result.GetSolution(program.q), lo, hi)
             feet_residual, tilt, hands_residual = self._residual(q, targets)
             missed = feet_residual > foot_tol + FEET_SLACK or hands_residual > hand_tol + HANDS_SLACK or tilt > MAX_FOOT_TILT
-            if not missed or result.get_solution_result() != SolutionResult.kIterationLimit:
+            near = feet_residual <= CONTINUE_FEET_M and hands_residual <= CONTINUE_HANDS_M and tilt <= CONTINUE_TILT_RAD
+            if not missed or not near or result.get_solution_result() != SolutionResult.kIterationLimit:
                 break
-            # Stopped by the iteration limit short of its targets: go on from where SNOPT stopped.
+            # Stopped by the iteration limit just short of its targets: go on from where SNOPT stopped.
             self.stats.continuations += 1
             guess_all = result.GetSolution()
         if feet_residual > foot_tol + FEET_SLACK or hands_residual > hand_tol + HANDS_SLACK:
