@@ -79,6 +79,26 @@ def _drake_ball(scene, ball, position: np.ndarray, angular: np.ndarray, linear: 
     return simulator, plant, context, body
 
 
+def _mujoco_ball(scene, ball, position: np.ndarray, angular: np.ndarray, linear: np.ndarray):  # type: ignore[no-untyped-def]
+    """A MuJoCo model and data of ``scene``, the ball set at ``position`` moving at ``angular``, ``linear`` (world; the
+    free joint's angular velocity is in the ball's frame, here the world's); returns (model, data, qpos address)."""
+    import mujoco
+
+    from oc_drake.models.mujoco_builder import build_mujoco_model, set_mujoco_initial_state
+
+    built = build_mujoco_model(scene)
+    model, data = built.model, mujoco.MjData(built.model)
+    set_mujoco_initial_state(built, data)
+    joint = model.joint(ball.name)
+    qa, va = joint.qposadr[0], joint.dofadr[0]
+    data.qpos[qa : qa + 3] = position
+    data.qpos[qa + 3 : qa + 7] = [1.0, 0.0, 0.0, 0.0]
+    data.qvel[va : va + 3] = linear
+    data.qvel[va + 3 : va + 6] = angular
+    mujoco.mj_forward(model, data)
+    return model, data, qa
+
+
 def test_a_ball_rolled_in_drake_slows_as_the_model_says():
     scene, ball = _ball_scene()
     p0, w0 = _start(ball)
@@ -97,20 +117,9 @@ def test_a_ball_rolled_in_drake_slows_as_the_model_says():
 def test_a_ball_rolled_in_mujoco_slows_as_in_drake():
     import mujoco
 
-    from oc_drake.models.mujoco_builder import build_mujoco_model, set_mujoco_initial_state
-
     scene, ball = _ball_scene()
-    built = build_mujoco_model(scene)
-    model, data = built.model, mujoco.MjData(built.model)
-    set_mujoco_initial_state(built, data)
-    joint = model.joint(ball.name)
     p0, w0 = _start(ball)
-    qa, va = joint.qposadr[0], joint.dofadr[0]
-    data.qpos[qa : qa + 3] = p0 + np.array([3.0, 0.0, 0.0])
-    data.qpos[qa + 3 : qa + 7] = [1.0, 0.0, 0.0, 0.0]
-    data.qvel[va : va + 3] = [SPEED, 0.0, 0.0]
-    data.qvel[va + 3 : va + 6] = w0  # the free joint's angular velocity, in the ball's frame (here the world's)
-    mujoco.mj_forward(model, data)
+    model, data, qa = _mujoco_ball(scene, ball, p0 + np.array([3.0, 0.0, 0.0]), w0, np.array([SPEED, 0.0, 0.0]))
     start = data.qpos[qa]
     while data.time < ROLL_S - 1e-9:
         mujoco.mj_step(model, data)
@@ -139,7 +148,6 @@ def _spin_decay_time(speeds: list[tuple[float, float]]) -> float:
 def test_a_ball_spun_on_the_floor_stops_alike_in_drake_and_in_mujoco():
     import mujoco
 
-    from oc_drake.models.mujoco_builder import build_mujoco_model, set_mujoco_initial_state
     from oc_drake.rolling import TORSIONAL_FRICTION_M
 
     scene, ball = _ball_scene()
@@ -157,15 +165,8 @@ def test_a_ball_spun_on_the_floor_stops_alike_in_drake_and_in_mujoco():
         decay[resist] = samples
     assert _spin_decay_time(decay[True]) == pytest.approx(expected, abs=0.1)
     assert abs(decay[False][-1][1]) > SPIN * 0.9  # point contact alone: the spin goes on
-    built = build_mujoco_model(scene)
-    model, data = built.model, mujoco.MjData(built.model)
-    set_mujoco_initial_state(built, data)
-    joint = model.joint(ball.name)
-    qa, va = joint.qposadr[0], joint.dofadr[0]
-    data.qpos[qa : qa + 3] = p0
-    data.qpos[qa + 3 : qa + 7] = [1.0, 0.0, 0.0, 0.0]
-    data.qvel[va + 3 : va + 6] = [0.0, 0.0, SPIN]
-    mujoco.mj_forward(model, data)
+    model, data, qa = _mujoco_ball(scene, ball, p0, np.array([0.0, 0.0, SPIN]), np.zeros(3))
+    va = model.joint(ball.name).dofadr[0]
     samples = []
     while data.time < 2.0 - 1e-9:
         mujoco.mj_step(model, data)
@@ -194,7 +195,6 @@ def test_a_ball_rolled_across_a_table_slows_alike_in_drake_and_in_mujoco():
     # floor alone. MuJoCo's condim 6 contact resists on every contact of the ball; Drake now does on a box's top.
     import mujoco
 
-    from oc_drake.models.mujoco_builder import build_mujoco_model, set_mujoco_initial_state
     from oc_drake.models.scene import scene_from_dict
 
     _, ball = _ball_scene()
@@ -221,16 +221,7 @@ def test_a_ball_rolled_across_a_table_slows_alike_in_drake_and_in_mujoco():
         travelled[resist] = float(plant.EvalBodyPoseInWorld(context, body).translation()[0] - p0[0])
     assert travelled[True] == pytest.approx(EXPECTED_M, rel=0.03)
     assert travelled[False] == pytest.approx(SPEED * ROLL_S, rel=0.05)  # the floor's resistance alone: none up here
-    built = build_mujoco_model(scene)
-    model, data = built.model, mujoco.MjData(built.model)
-    set_mujoco_initial_state(built, data)
-    joint = model.joint(ball.name)
-    qa, va = joint.qposadr[0], joint.dofadr[0]
-    data.qpos[qa : qa + 3] = p0
-    data.qpos[qa + 3 : qa + 7] = [1.0, 0.0, 0.0, 0.0]
-    data.qvel[va : va + 3] = [SPEED, 0.0, 0.0]
-    data.qvel[va + 3 : va + 6] = w0
-    mujoco.mj_forward(model, data)
+    model, data, qa = _mujoco_ball(scene, ball, p0, w0, np.array([SPEED, 0.0, 0.0]))
     while data.time < ROLL_S - 1e-9:
         mujoco.mj_step(model, data)
     assert data.qpos[qa] - p0[0] == pytest.approx(travelled[True], rel=0.03)
