@@ -54,13 +54,13 @@ def rolling_resistance_force(
     """(3,) world force, N, on the centre of a ball at ``position`` moving at ``velocity`` (both (3,), world, m, m/s).
 
     Zero unless the ball lies on the surface at height ``surface_z`` (the floor, 0, or the top of a box,
-    `surface_under`): its lowest point within `FLOOR_MARGIN_M` of it; there ``-C_rr m g`` along its
+    `surface_under`): its lowest point at most `FLOOR_MARGIN_M` above it; there ``-C_rr m g`` along its
     horizontal velocity, scaled down linearly below `SPEED_EPS_M_S`.
     """
     p = np.asarray(position, dtype=np.float64)
     v = np.asarray(velocity, dtype=np.float64)
     force = np.zeros(3)
-    if abs(p[2] - radius - surface_z) > FLOOR_MARGIN_M:
+    if p[2] - radius - surface_z > FLOOR_MARGIN_M:
         return force
     speed = float(np.hypot(v[0], v[1]))
     if speed == 0.0:
@@ -84,7 +84,7 @@ def spin_resistance_torque(
     p = np.asarray(position, dtype=np.float64)
     w = np.asarray(angular_velocity, dtype=np.float64)
     torque = np.zeros(3)
-    if abs(p[2] - radius - surface_z) > FLOOR_MARGIN_M:
+    if p[2] - radius - surface_z > FLOOR_MARGIN_M:
         return torque
     torque[2] = -TORSIONAL_FRICTION_M * mass * GRAVITY * float(np.clip(w[2] / SPIN_EPS_RAD_S, -1.0, 1.0))
     return torque
