@@ -361,16 +361,17 @@ class KeyframeSolver:
             self.stats.last_ms.append(elapsed * 1e3)
             q = np.clip(result.GetSolution(program.q), lo, hi)
             feet_residual, tilt, hands_residual = self._residual(q, targets)
-            missed = feet_residual > foot_tol + FEET_SLACK or hands_residual > hand_tol + HANDS_SLACK or tilt > MAX_FOOT_TILT
+            feet_missed, hands_missed = feet_residual > foot_tol + FEET_SLACK, hands_residual > hand_tol + HANDS_SLACK
+            missed = feet_missed or hands_missed or tilt > MAX_FOOT_TILT
             near = feet_residual <= CONTINUE_FEET_M and hands_residual <= CONTINUE_HANDS_M and tilt <= CONTINUE_TILT_RAD
             if not missed or not near or result.get_solution_result() != SolutionResult.kIterationLimit:
                 break
             # Stopped by the iteration limit just short of its targets: go on from where SNOPT stopped.
             self.stats.continuations += 1
             guess_all = result.GetSolution()
-        if feet_residual > foot_tol + FEET_SLACK or hands_residual > hand_tol + HANDS_SLACK:
+        if feet_missed or hands_missed:
             residual = max(feet_residual, hands_residual)
-            which = "feet" if feet_residual > foot_tol + FEET_SLACK else "hands"
+            which = "feet" if feet_missed else "hands"
             raise PlanningError(
                 f"{skill}: phase {phase}: IK missed its {which} targets by {residual * 100:.1f} cm (SNOPT: {result.get_solution_result()})"
             )
