@@ -234,10 +234,9 @@ class SkillPhases:
             )
         object_pose = start.object_poses[0]
         kf = self.keyframes
-        phases = self.approach(start, obj, Stance(anchor.stance, anchor.yaw))
-        current = phases[-1].end if phases else start
         support = support_under(self.scene, obj)
-        if support is not None and self._hands_under(current, support):
+        # The walk keeps the pelvis height and tilt and the arms of ``start``: its hands hang as high at the stance.
+        if support is not None and self._hands_under(start, support):
             # The hands hang under the support's top at the stance: stand further back, raise them clear of
             # the top, then reach over it. Where that reach fails, the grasp as it was.
             back = replace(
@@ -257,6 +256,8 @@ class SkillPhases:
                 return raised_phases + self._grasp_and_carry(lifted, obj, goal, back, object_pose)
             except PlanningError:
                 pass
+        phases = self.approach(start, obj, Stance(anchor.stance, anchor.yaw))
+        current = phases[-1].end if phases else start
         return phases + self._grasp_and_carry(current, obj, goal, anchor, object_pose)
 
     def _hands_under(self, kf: Keyframe, support: ObjectSpec) -> bool:
