@@ -87,8 +87,14 @@ SLIDE_PELVIS_FALLBACKS = (0.0, 0.25, 0.5)
 """A slide keyframe's pelvis over the loaded foot, else these fractions of the way to the feet's midpoint."""
 SLIDE_PELVIS_DROP = 0.045
 """How much lower the pelvis stands while sliding, m: at standing height the right leg, over the left foot, fell 1 to 2 cm short of the box; 6 cm lower the left foot could not swing behind."""
-SLIDE_FOOT_LIFT = 0.02
-"""How far the pushing foot's sole stays above the floor during a stroke, m (its toe still on the box's face)."""
+SLIDE_FOOT_LIFT = 0.04
+"""How far the pushing foot's sole stays above the floor during a stroke, m (its toe still on the box's face).
+
+At 0.02 m the foot, on the robot standing on its left leg, sagged 1 to 2 cm in physics: the sole
+dragged on the floor, the toe pushed at the face's bottom edge, and a stroke moved the box 2 to 3 cm
+of its 0.15 m (slide-box seed 204)."""
+SLIDE_SWING_LIFT = 0.04
+"""The apex of a slide's foot swings (the right toe onto the face, the left foot stepping up), m."""
 LIFT_CLEARANCE = 0.10
 """Minimum rise of a lifted object above where it was, m."""
 HANDS_AT_OBJECT = 0.1
@@ -661,6 +667,7 @@ class SkillPhases:
             raise PlanningError(f"{skill}: the target is not ahead of the box along a slide direction")
         both, left_only, right_only = (False, False, True, True), (False, False, True, False), (False, False, False, True)
         lift = np.array([0.0, 0.0, SLIDE_FOOT_LIFT])
+        swing_lift = np.array([0.0, 0.0, SLIDE_SWING_LIFT])
 
         # Below the standing height, not below where the approach ended: a replan starts from where
         # physics put the pelvis, often a few cm low already, and lower still the left foot cannot swing behind.
@@ -706,7 +713,7 @@ class SkillPhases:
         # (The end of the approach: the slide's right foot is on the box throughout.)
         kf = keyframe(current, left[:2], right, left, box)
         phases.append(Phase("approach", kf, both))
-        kf = keyframe(kf, left[:2], (right + contact) / 2 + 2 * lift, left, box, swing=True)
+        kf = keyframe(kf, left[:2], (right + contact) / 2 + swing_lift, left, box, swing=True)
         phases.append(Phase("approach", kf, left_only))
         kf = keyframe(kf, left[:2], contact, left, box)
         phases.append(Phase("approach", kf, both))
@@ -727,7 +734,7 @@ class SkillPhases:
             new_left = np.array([*(contact[:2] + side * self.config.step_limits.stance_width - u * 0.12), ankle_z])
             kf = keyframe(kf, contact[:2], contact, left, box)
             phases.append(Phase("slide", kf, both))
-            kf = keyframe(kf, contact[:2], contact, (left + new_left) / 2 + 2 * lift, box, swing=True)
+            kf = keyframe(kf, contact[:2], contact, (left + new_left) / 2 + swing_lift, box, swing=True)
             phases.append(Phase("slide", kf, right_only))
             left = new_left
             kf = keyframe(kf, contact[:2], contact, left, box)

@@ -16,6 +16,7 @@ from oc_drake.planning.anchors import SQUEEZE_DEPTH
 from oc_drake.planning.cfgen import SKILLS, TEMPLATES, CfGen, Goal, object_states_from_scene, robot_state_from_scene
 from oc_drake.planning.output import flow_along
 from oc_drake.planning.scenarios import random_scenario
+from oc_drake.planning.skills import SLIDE_FOOT_LIFT
 from oc_drake.reference import Reference
 from oc_drake.spatial import quat_multiply, quat_to_rotation, yaw_quaternion
 from oc_drake.state import ObjectStates, RobotState
@@ -128,7 +129,23 @@ def test_contact_skills_over_random_scenes(skill):
             start = np.array(scene.object(goal.object).pose.position[:2])
             direction = (final - start) / np.linalg.norm(final - start)
             assert np.linalg.norm(final - start) > 0.3
-            assert np.all(ref.contacts[dict(_phase_runs(ref))["slide"], 3])  # the sliding foot stays in contact
+            slide = dict(_phase_runs(ref))["slide"]
+            assert np.all(ref.contacts[slide, 3])  # the sliding foot stays in contact
+            # While the box moves, the pushing (right) foot is off the floor by the stroke's lift (less the sag of the
+            # joints' linear interpolation, up to 5 mm): a sole
+            # that sags onto the floor in physics drags and the stroke barely moves the box (seed 204).
+            moving = [
+                k
+                for k in slide
+                if k + 1 < ref.num_frames and np.linalg.norm(ref.object_poses[k + 1, 0, :2] - ref.object_poses[k, 0, :2]) > 1e-5
+            ]
+            assert moving, f"seed {seed}: the box never moves in the slide"
+            for k in moving:
+                p, R = FEET(ref.pelvis_position[k], ref.pelvis_quaternion[k], ref.joint_positions[k])
+                sole = p[1] + R[1] @ np.array([0.0, 0.0, g1.SOLE_Z])
+                assert sole[2] > SLIDE_FOOT_LIFT - 0.01, (
+                    f"seed {seed}: the pushing sole {sole[2]:.3f} m above the floor at frame {k}"
+                )
             assert float(direction @ (goal.position - start)) > 0
         else:
             np.testing.assert_allclose(final, goal.position, atol=1e-6)
