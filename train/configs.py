@@ -170,6 +170,9 @@ class EnvConfig:
         assist: whether the pelvis assist acts in the tracking env (the curriculum lowers its scale).
         randomization: whether the paper's domain randomization and pushes are on.
         walk_pool_size: walks planned ahead for ``walk-to`` and ``locomotion`` (`train.env.factory`).
+        push_curriculum: the assist curriculum's scale also weakens the pushes, by ``1 - scale``
+            (`train.env.env.EnvConfig.push_curriculum`): with ``assist`` off, the curriculum grows the
+            pushes from none (scale 1) to the paper's (scale 0) instead of removing an assist.
     """
 
     kind: Literal["tracking", "fake"] = "tracking"
@@ -180,6 +183,7 @@ class EnvConfig:
     assist: bool = False
     randomization: bool = True
     walk_pool_size: int = 64
+    push_curriculum: bool = False
 
 
 @dataclass(frozen=True)

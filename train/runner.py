@@ -128,6 +128,7 @@ def make_env(cfg: TrainConfig, device: torch.device, seed: int) -> Any:
         episode_length=cfg.env.episode_length,
         assist=cfg.env.assist,
         randomization=cfg.env.randomization,
+        push_curriculum=cfg.env.push_curriculum,
         device=device,
         walk_pool_size=cfg.env.walk_pool_size,
     )

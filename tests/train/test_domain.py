@@ -129,6 +129,32 @@ def test_pushes_land_at_their_interval_with_their_velocity(ball):
     assert rand.pushes == 2
 
 
+def test_the_push_curriculum_scales_the_pushes_by_one_minus_the_curriculum_scale(ball):
+    spec, scene = ball
+    config = RandomizationConfig(
+        push_interval_s=UniformRange(0.1, 0.1), push_velocity_xy=UniformRange(0.5, 0.5), push_velocity_z=UniformRange(0.2, 0.2)
+    )
+    env, rand, _ = _env(spec, scene, n=2, randomization=PaperRandomization(2, config), push_curriculum=True)
+    assert rand.push_scale == 0.0 and env.push_scale == 0.0  # the curriculum starts at scale 1: no pushes
+    env.set_assist_scale(0.7)
+    assert rand.push_scale == pytest.approx(0.3)
+    env.set_assist_scale(np.array([0.0, 0.4]))  # per world: the mean
+    assert rand.push_scale == pytest.approx(0.8)
+    env.set_assist_scale(2.0)  # clipped
+    assert rand.push_scale == 0.0
+    env.set_assist_scale(0.75)
+    env.reset()
+    before = env.backend.qvel().copy()
+    rand.on_step(env.backend, np.array([5, 5]), np.random.default_rng(1))
+    np.testing.assert_allclose(env.backend.qvel()[:, :3] - before[:, :3], [[0.125, 0.125, 0.05]] * 2, atol=1e-15)
+    _, _, _, extras = env.step(torch.zeros(2, 29))
+    assert extras["log"]["push_scale"] == pytest.approx(0.25)
+    # Without the flag the curriculum leaves the pushes whole.
+    env2, rand2, _ = _env(spec, scene, n=2, randomization=PaperRandomization(2, config))
+    env2.set_assist_scale(0.7)
+    assert rand2.push_scale == 1.0
+
+
 def test_the_env_observes_the_encoder_bias_and_the_offset_default_pose(ball):
     spec, scene = ball
     env, rand, steps = _env(spec, scene, n=2)

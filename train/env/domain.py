@@ -77,6 +77,9 @@ class PaperRandomization:
     Attributes:
         samples: each world's last draw (``None`` before its first reset), a one-world `RandomizationSample`.
         pushes: pushes applied so far, over every world.
+        push_scale: every push's drawn velocity is multiplied by this, in [0, 1] (1: the paper's pushes;
+            the push curriculum, `train.env.env.EnvConfig.push_curriculum`, sets it). The schedule and
+            the draws do not depend on it.
     """
 
     def __init__(self, num_worlds: int, config: RandomizationConfig | None = None, *, through_fields: bool = False) -> None:
@@ -87,6 +90,7 @@ class PaperRandomization:
         self.through_fields = through_fields
         self.samples: list[RandomizationSample | None] = [None] * num_worlds
         self.pushes = 0
+        self.push_scale = 1.0
         self._encoder = np.zeros((num_worlds, g1.NUM_JOINTS))
         self._offset = np.zeros((num_worlds, g1.NUM_JOINTS))
         self._schedule: PushSchedule | None = None
@@ -171,6 +175,6 @@ class PaperRandomization:
             return
         address = self.targets(backend.template).base_qvel_address
         qvel = np.array(backend.qvel()[pushed])
-        qvel[:, address : address + 3] += step.velocity[pushed]
+        qvel[:, address : address + 3] += self.push_scale * step.velocity[pushed]
         backend.set_qvel(pushed, qvel)
         self.pushes += len(pushed)

@@ -180,6 +180,10 @@ class EnvConfig:
         action_latency_steps: physics steps after the tick during which the previous targets
             still hold: 1 copies the Drake diagram (its discrete plant applies a new action one
             plant step after the tick), 0 a plain MuJoCo decimation loop.
+        push_curriculum: the curriculum's scale (`TrackingEnv.set_assist_scale`) also weakens the
+            randomization's pushes: their velocities are multiplied by ``1 - scale`` (the mean over
+            the worlds, clipped to [0, 1]). With ``assist`` off the curriculum then only grows the
+            pushes, from none at scale 1 to the paper's at 0.
     """
 
     action_mode: str = "absolute"
@@ -191,6 +195,7 @@ class EnvConfig:
     seed: int = 0
     action_clip: float | None = None
     action_latency_steps: int = 1
+    push_curriculum: bool = False
 
     def __post_init__(self) -> None:
         if self.action_latency_steps not in (0, 1):
@@ -372,6 +377,7 @@ class TrackingEnv:
         self._half_extents = np.zeros((n, 3))
         self._domain = np.zeros(n)
         self.assist_scale = np.full(n, self.cfg.initial_assist_scale, dtype=np.float64)
+        self._apply_push_curriculum()
         self._last_action = np.zeros((n, g1.NUM_JOINTS))
         self._history = np.zeros((n, HISTORY, FRAME_OBS_SIZE))
         self._amp_history = np.zeros((n, AMP_HISTORY, AMP_FRAME_SIZE))
@@ -406,6 +412,17 @@ class TrackingEnv:
         if not np.all(np.isfinite(a)) or np.any(a < 0):
             raise ValueError(f"scale: expected finite values >= 0, got values in [{a.min()}, {a.max()}]")
         self.assist_scale[:] = a
+        self._apply_push_curriculum()
+
+    def _apply_push_curriculum(self) -> None:
+        """With `EnvConfig.push_curriculum`, hand ``1 - mean(assist_scale)`` to the randomization's ``push_scale``."""
+        if self.cfg.push_curriculum and self.randomization is not None and hasattr(self.randomization, "push_scale"):
+            self.randomization.push_scale = float(np.clip(1.0 - self.assist_scale.mean(), 0.0, 1.0))
+
+    @property
+    def push_scale(self) -> float:
+        """The randomization's push scale (1 without a randomization that has one)."""
+        return float(getattr(self.randomization, "push_scale", 1.0))
 
     @property
     def reference_index(self) -> NDArray[np.int64]:
@@ -749,6 +766,7 @@ class TrackingEnv:
                     "object_lost_rate": float(lost.mean()),
                     "time_out_rate": float(time_out.mean()),
                     "assist_scale": float(self.assist_scale.mean()),
+                    "push_scale": self.push_scale,
                     **reward_log,
                 },
             }

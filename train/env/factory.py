@@ -49,6 +49,7 @@ def make_tracking_env(
     device: torch.device | str = "cpu",
     threads: int = 2,
     walk_pool_size: int = WALK_POOL_SIZE,
+    push_curriculum: bool = False,
 ) -> TrackingEnv:
     """The env for ``task`` over ``num_envs`` CPU worlds (see the module docstring).
 
@@ -63,6 +64,7 @@ def make_tracking_env(
         device: where the env's tensors go.
         threads: physics threads.
         walk_pool_size: walks planned ahead (``walk-to``, ``locomotion``).
+        push_curriculum: the curriculum's scale weakens the pushes (`train.env.env.EnvConfig.push_curriculum`).
 
     Raises:
         ValueError: naming the field, for an unknown task.
@@ -87,7 +89,9 @@ def make_tracking_env(
             [LOCOMOTION_STAND_SHARE, 1.0 - LOCOMOTION_STAND_SHARE],
         )
     backend = CpuBackend([template] * num_envs, threads=threads)
-    config = EnvConfig(action_mode=action_mode, assist=assist, max_episode_s=duration_s, seed=seed)
+    config = EnvConfig(
+        action_mode=action_mode, assist=assist, max_episode_s=duration_s, seed=seed, push_curriculum=push_curriculum
+    )
     return TrackingEnv(
         backend,
         source,
