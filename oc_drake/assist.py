@@ -46,6 +46,7 @@ from oc_drake.reference import Reference
 from oc_drake.spatial import (
     quat_to_rotation,
     quat_to_rotation_entries,
+    relative_yaw,
     rotation_error,
     rotation_vector_between,
     yaw_of_rotation,
@@ -110,6 +111,11 @@ class AssistGains:
             damping: the actuators' own (implicit) damping stays, and explicit damping on a
             wrist's 5 g m^2 would chatter at 5 ms.
         arm_stiffness_scale: the same for the arm joints (shoulders, elbows, wrists).
+        kp_push_yaw: while both palms push, the torque about z the push aims to put on the object per
+            rad of its measured heading off the planned one, N m/rad. The palms share the push
+            unequally to give it (`push_split`): a suitcase pushed straight turns on its own (its
+            floor contact is never even), and an equal split never turns it back. 0 turns it off.
+        kd_push_yaw: per rad/s of the object's yaw rate, N m s/rad.
     """
 
     kp_force: float = 2000.0
@@ -128,6 +134,8 @@ class AssistGains:
     push_safety: float = 1.3
     stiffness_scale: float = 3.0
     arm_stiffness_scale: float = 3.0
+    kp_push_yaw: float = 20.0
+    kd_push_yaw: float = 5.0
 
     def stiffness(self, error: FloatArray) -> FloatArray:
         """(29,) the extra stiffness's target offset for a joint ``error`` (plan - measured), rad."""
@@ -173,6 +181,8 @@ PUSH_MIN_MOTION_M = 1e-3
 """Less planned motion than this over `PUSH_LOOKAHEAD_FRAMES` is no push (the hands just rest on the face), m."""
 PUSH_TIP_MARGIN = 0.8
 """The push's force stays below this share of the force that, at the palms' height, tips the object over its leading edge."""
+PUSH_SPLIT_MAX = 0.4
+"""The most one palm's share of a push moves from half (`push_split`): each palm keeps at least 0.1 of it."""
 
 _SOLE_POINTS = sole_points_in_foot()
 
@@ -401,9 +411,10 @@ class AssistedController:
         else:
             pushed, push_force = self.pushed_object(ref, k, palms)
             if pushed is not None:
-                # The object's reaction on each palm: half the push, backwards.
-                forces.append((1, palms[0], -push_force / 2.0))
-                forces.append((2, palms[1], -push_force / 2.0))
+                # The object's reaction on each palm: its share of the push, backwards.
+                share = self.push_split(ref, k, pushed, palms, push_force, objects)
+                forces.append((1, palms[0], -push_force * share))
+                forces.append((2, palms[1], -push_force * (1.0 - share)))
             else:
                 toe = pose.tracked_p[4] + pose.tracked_R[4] @ SOLE_TOE_POINT
                 pushed, push_force = self.foot_pushed_object(ref, k, toe)
@@ -416,6 +427,31 @@ class AssistedController:
         w_plan = rotation_error(quat_to_rotation(ref.pelvis_quaternion[k1]), R_plan) / dt
         pelvis = np.concatenate([p_plan, quat_plan, (ref.pelvis_position[k1] - p_plan) / dt, w_plan])
         return AssistCommand(targets, v_plan, tau, pelvis, squeeze, grasped, pushed, push_force)
+
+    def push_split(
+        self, ref: Reference, k: int, name: str, palms: FloatArray, force: FloatArray, objects: ObjectStates | None
+    ) -> float:
+        """The left palm's share of a two-handed push on ``name`` (the right's is the rest).
+
+        Half, unless the object's measured heading is off the plan's at frame ``k``: then the palms
+        push unequally, so that the push turns it back, ``kp_push_yaw`` N m per rad of the error
+        and ``kd_push_yaw`` per rad/s of its yaw rate. Moving ``a`` of the push from the right palm
+        to the left one turns the object by ``a ((p_left - p_right) x force)_z`` about z, whatever
+        the point it turns about. The share stays within `PUSH_SPLIT_MAX` of half. Without the
+        measured ``objects`` (or with both gains 0) it is half.
+        """
+        g = self.gains
+        if objects is None or name not in objects.names or (g.kp_push_yaw == 0.0 and g.kd_push_yaw == 0.0):
+            return 0.5
+        j = objects.names.index(name)
+        planned = ref.object_poses[k, ref.object_names.index(name), 3:]
+        error = float(relative_yaw(objects.poses[j, 3:], planned))
+        demand = -(g.kp_push_yaw * error + g.kd_push_yaw * float(objects.velocities[j, 5]))
+        d = palms[0] - palms[1]
+        lever = float(d[0] * force[1] - d[1] * force[0])
+        if abs(lever) < 1e-6:
+            return 0.5
+        return 0.5 + float(np.clip(demand / lever, -PUSH_SPLIT_MAX, PUSH_SPLIT_MAX))
 
     def _hold_torque(self, ref: Reference, k: int, name: str, objects: ObjectStates, axis: FloatArray) -> FloatArray:
         """(3,) the torque the hands put on held object ``name``: back toward its planned tilt about ``axis``."""

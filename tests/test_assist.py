@@ -184,6 +184,58 @@ def test_palms_on_a_face_the_plan_moves_push_it_with_what_its_friction_needs() -
         AssistedController({}, {}, support_friction=-0.1)
 
 
+def test_a_push_turns_an_object_back_to_its_planned_heading_by_sharing_it_unequally() -> None:
+    # push-suitcase seed 4: pushed straight with equal palms, the suitcase turned 0.18 rad and stayed so.
+    from oc_drake.assist import PUSH_SPLIT_MAX
+    from oc_drake.state import ObjectStates
+
+    controller = AssistedController({"box": 2.0}, {"box": 0.8}, half_extents=BOX_HALF, support_friction=0.5)
+    mid = _palms_midpoint()
+    x0 = float(mid[0]) + 0.16
+    ref = _pushed_reference((x0, float(mid[1])), (x0 + 0.3, float(mid[1])))
+    k = 5
+    planned = ref.object_poses[k, 0]
+
+    def measured(yaw: float, rate: float = 0.0) -> ObjectStates:
+        pose = planned.copy()
+        pose[3:] = yaw_quaternion(yaw)
+        return ObjectStates(("box",), pose[None], np.array([[0.0, 0.0, 0.0, 0.0, 0.0, rate]]))
+
+    even = controller(ref, k, measured(0.0))
+    assert even.pushed == "box"
+    even_ff = even.feedforward.copy()
+    # No error: half each, the same feedforward as without the measured objects.
+    assert np.allclose(even.feedforward, controller(ref, k).feedforward)
+    # Turned counter-clockwise (seen from above) while pushed along +x: the left palm (at +y) pushing
+    # harder turns it back clockwise, so the left palm's share rises above half; and the reverse.
+    palms = _palms(ref, k)
+    assert palms[0][1] > palms[1][1]
+    ccw = controller.push_split(ref, k, "box", palms, even.push_force, measured(0.01))
+    cw = controller.push_split(ref, k, "box", palms, even.push_force, measured(-0.01))
+    assert cw < 0.5 < ccw < 0.5 + PUSH_SPLIT_MAX and ccw + cw == pytest.approx(1.0)
+    # The torque it asks for: kp x error, from the share moved between the palms.
+    d = palms[0] - palms[1]
+    lever = d[0] * even.push_force[1] - d[1] * even.push_force[0]
+    assert (ccw - 0.5) * lever == pytest.approx(-AssistGains().kp_push_yaw * 0.01)
+    # A yaw rate that already turns it back damps the correction; a large error saturates.
+    assert ccw > controller.push_split(ref, k, "box", palms, even.push_force, measured(0.01, rate=-0.01))
+    assert controller.push_split(ref, k, "box", palms, even.push_force, measured(1.0)) == pytest.approx(0.5 + PUSH_SPLIT_MAX)
+    # The split changes the arms' (and the waist's) feedforward, not the legs' or the plan.
+    turned = controller(ref, k, measured(0.01))
+    legs = np.array([any(j in n for j in ("hip", "knee", "ankle")) for n in g1.JOINT_NAMES])
+    assert not np.allclose(turned.feedforward[ARM_JOINTS], even_ff[ARM_JOINTS])
+    assert np.allclose(turned.feedforward[legs], even_ff[legs]) and np.all(turned.joint_targets[legs] == even.joint_targets[legs])
+    # Gains 0: always half.
+    off = AssistedController({"box": 2.0}, {"box": 0.8}, AssistGains(kp_push_yaw=0.0, kd_push_yaw=0.0), half_extents=BOX_HALF)
+    assert off.push_split(ref, k, "box", palms, even.push_force, measured(0.3)) == 0.5
+
+
+def _palms(ref: object, k: int) -> np.ndarray:
+    pose = mass_model().pose(ref.pelvis_position[k], ref.pelvis_quaternion[k], ref.joint_positions[k])  # type: ignore[attr-defined]
+    return np.array([pose.tracked_p[1 + h] + pose.tracked_R[1 + h] @ g1.HAND_PALM_POINT[b] for h, b in
+                     enumerate((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))])  # fmt: skip
+
+
 def test_the_controller_needs_the_extents_of_every_object_it_may_hold() -> None:
     with pytest.raises(ValueError, match="half_extents.*'box'"):
         AssistedController({"box": 2.0}, {"box": 0.8})
