@@ -293,6 +293,20 @@ def test_kick_ball_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
+def test_slide_box_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path):
+    """The box pushed along the floor by the lifted right foot, stroke by stroke, into its target radius."""
+    scene, task = _task("slide-box", seed)
+    stage = task.stages[0]
+    start = np.array(scene.object(stage.object).pose.position[:2])
+    summary = _assisted_success(scene, task, tmp_path, seed, 240.0)
+    assert summary["final_object_error_m"] < stage.target.radius and summary["robot_upright"]
+    log = read_run_log(tmp_path / "log.mcap")
+    end = log.objects.poses[-1, log.objects.names.index(stage.object), :2]
+    assert np.linalg.norm(end - start) > 0.4  # slid there, 0.5 to 1.2 m from where it lay
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
 def test_relocate_ball_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path):
     """The ball carried between the palms and put down on its target, at rest, the robot upright."""
     scene, task = _task("relocate-ball", seed)
