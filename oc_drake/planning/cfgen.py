@@ -54,6 +54,7 @@ from oc_drake.planning.goals import (
 )
 from oc_drake.planning.keyframes import KeyframeBuilder
 from oc_drake.planning.locomotion import MAX_WALK_DISTANCE_M
+from oc_drake.planning.routes import object_footprint
 from oc_drake.planning.skills import SkillPhases, predict_roll
 from oc_drake.planning.supports import check_target_free, support_height
 from oc_drake.reference import Keyframe, Reference, build_reference, hold_reference, transform_reference
@@ -206,8 +207,14 @@ class CfGen:
                     o, pose=Pose((float(p[0]), float(p[1]), float(p[2])), (float(q[0]), float(q[1]), float(q[2]), float(q[3])))
                 )
             props.append(o)
+        # The other movable objects, where they are now: the walks go around them.
+        obstacles = [
+            object_footprint(local_objects.poses[i], np.array(self.scene.object(name).half_extents))
+            for i, name in enumerate(local_objects.names)
+            if name != goal.object
+        ]
         world_skills = self.skills
-        self.skills = SkillPhases(replace(self.scene, objects=tuple(props)), self.config, self.keyframes)
+        self.skills = SkillPhases(replace(self.scene, objects=tuple(props)), self.config, self.keyframes, obstacles)
         try:
             local = fn(local_robot, local_objects, local_goal)
         finally:

@@ -1,4 +1,4 @@
-"""Walking routes around the static props: tables, shelves, baskets and walls (pure numpy).
+"""Walking routes around the static props (tables, shelves, baskets, walls) and the other objects (pure numpy).
 
 A straight walk from the robot to its stance may cross a table (seen in the eval: a box knocked
 off its table lay on the far side, the walk to it ran into the table, and the robot stood there
@@ -10,6 +10,10 @@ footprints, from a visibility graph:
 - the nodes are the start, the goal and the corners of every footprint inflated by
   `ROUTE_CORNER_MARGIN_M` (more than the block margin, so that the path along a side is free);
 - Dijkstra over the free segments gives the path; its inner nodes are the waypoints.
+
+The movable objects other than the one a plan moves are obstacles too, at their measured poses
+(`object_footprint`): in stack-boxes the walk from the first box, just put down at the stack, to the
+second one went straight through it, pushed it 0.45 m along and fell over it (eval seed 0 #2).
 
 A prop whose blocking footprint already holds the start or the goal blocks only with its bare
 footprint: the robot stands at it on purpose (a grasp from a table puts the pelvis
@@ -29,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from oc_drake.models.scene import ObjectSpec, SceneSpec
+from oc_drake.spatial import quat_to_rotation
 
 FloatArray = NDArray[np.float64]
 
@@ -90,6 +95,22 @@ class Footprint:
         return self.centre + (signs * h) @ self.R.T
 
 
+def object_footprint(pose: FloatArray, half_extents: FloatArray) -> Footprint:
+    """The footprint of a movable object at ``pose`` ((7,): position, quaternion w x y z), whatever its tilt.
+
+    The rectangle about the object's heading (its x axis in the floor plane, or its y axis for a box
+    on its end) that holds the box's vertices, so that a box lying on its side covers its side.
+    """
+    R = quat_to_rotation(np.asarray(pose[3:], dtype=float))
+    axis = R[:2, 0] if float(np.hypot(R[0, 0], R[1, 0])) > 1e-6 else R[:2, 1]
+    yaw = float(np.arctan2(axis[1], axis[0]))
+    c, s = np.cos(yaw), np.sin(yaw)
+    # The box's extent along the heading and across it: |R_yaw^T R| times the half extents.
+    in_yaw = np.array([[c, s, 0.0], [-s, c, 0.0]]) @ R
+    half = np.abs(in_yaw) @ np.asarray(half_extents, dtype=float)
+    return Footprint(np.asarray(pose[:2], dtype=float), yaw, half)
+
+
 def prop_footprints(scene: SceneSpec) -> list[Footprint]:
     """The footprints of the scene's static props."""
     return [Footprint.of(p) for p in scene.objects if not p.movable]
@@ -148,4 +169,11 @@ def route(start: FloatArray, goal: FloatArray, footprints: Sequence[Footprint]) 
     return path[::-1]
 
 
-__all__: Sequence[str] = ("Footprint", "ROUTE_BLOCK_MARGIN_M", "ROUTE_CORNER_MARGIN_M", "prop_footprints", "route")
+__all__: Sequence[str] = (
+    "Footprint",
+    "ROUTE_BLOCK_MARGIN_M",
+    "ROUTE_CORNER_MARGIN_M",
+    "object_footprint",
+    "prop_footprints",
+    "route",
+)

@@ -46,7 +46,7 @@ from oc_drake.planning.goals import HANDS_OFF, HANDS_ON, CfGenConfig, Goal
 from oc_drake.planning.keyframes import KeyframeBuilder
 from oc_drake.planning.landing import box_corners, landing_pose
 from oc_drake.planning.locomotion import Stance, walk_phases
-from oc_drake.planning.routes import prop_footprints, route
+from oc_drake.planning.routes import Footprint, prop_footprints, route
 from oc_drake.planning.supports import SUPPORT_CLEARANCE, clear_of_support, exit_distance, support_height, support_under
 from oc_drake.reference import Keyframe, Phase, Reference, time_phase
 from oc_drake.rolling import GRAVITY, ROLLING_RESISTANCE
@@ -133,13 +133,18 @@ class SkillPhases:
         scene: the scene (its static props are supports and obstacles).
         config: the planner switches (face choice) and step limits.
         keyframes: the keyframe builder the phases' postures come from.
+        obstacles: more footprints the walks go around (the movable objects a plan does not move,
+            `routes.object_footprint`); the stances do not avoid them.
     """
 
-    def __init__(self, scene: SceneSpec, config: CfGenConfig, keyframes: KeyframeBuilder) -> None:
+    def __init__(
+        self, scene: SceneSpec, config: CfGenConfig, keyframes: KeyframeBuilder, obstacles: Sequence[Footprint] = ()
+    ) -> None:
         self.scene = scene
         self.config = config
         self.keyframes = keyframes
         self._footprints = prop_footprints(scene)
+        self._route_footprints = [*self._footprints, *obstacles]
 
     # ------------------------------------------------------------------------------------------
     # Walks
@@ -149,12 +154,12 @@ class SkillPhases:
     ) -> list[Phase]:
         """Footsteps from ``start`` to ``stance`` (one phase per step keyframe), the object carried or not.
 
-        The walk goes around the static props (`routes.route`): through each waypoint, facing the
-        next, then to ``stance``.
+        The walk goes around the static props and the ``obstacles`` (the other movable objects;
+        `routes.route`): through each waypoint, facing the next, then to ``stance``.
         """
         feet = self.keyframes.feet(start)
         p0 = (feet[0][:2] + feet[1][:2]) / 2
-        points = route(p0, np.asarray(stance.position, dtype=float), self._footprints)
+        points = route(p0, np.asarray(stance.position, dtype=float), self._route_footprints)
         # Each waypoint faces the next (the last one, the stance).
         stances = [Stance(w, heading(nxt - w)) for w, nxt in zip(points, [*points[1:], stance.position], strict=False)]
         phases: list[Phase] = []

@@ -60,3 +60,51 @@ def test_the_scene_footprints_are_the_static_props_only():
     )
     (f,) = prop_footprints(scene)
     assert np.allclose(f.centre, [2.0, 0.0]) and np.allclose(f.half, [0.35, 0.35])
+
+
+def test_a_movable_objects_footprint_covers_it_upright_turned_or_on_its_side():
+    from oc_drake.planning.routes import object_footprint
+    from oc_drake.spatial import axis_angle_to_rotation, quat_multiply, rotation_to_quat, yaw_quaternion
+
+    half = np.array([0.2, 0.1, 0.05])
+    upright = object_footprint(np.array([1.0, 2.0, 0.05, *yaw_quaternion(0.3)]), half)
+    assert np.allclose(upright.centre, [1.0, 2.0]) and np.allclose(upright.half, [0.2, 0.1])
+    assert upright.contains(np.array([1.0, 2.0]) + 0.19 * np.array([np.cos(0.3), np.sin(0.3)]), 0.0)
+    # On its side (rolled 90 degrees about its x axis): its 0.05 m half height now lies across the floor.
+    rolled = rotation_to_quat(axis_angle_to_rotation(np.array([1.0, 0.0, 0.0]), np.pi / 2))
+    side = object_footprint(np.array([0.0, 0.0, 0.1, *quat_multiply(yaw_quaternion(0.5), rolled)]), half)
+    assert np.allclose(side.half, [0.2, 0.05], atol=1e-9)
+    # On its end (pitched 90 degrees): its x axis points up, the footprint takes the y axis's heading.
+    pitched = rotation_to_quat(axis_angle_to_rotation(np.array([0.0, 1.0, 0.0]), np.pi / 2))
+    end = object_footprint(np.array([0.0, 0.0, 0.2, *pitched]), half)
+    assert np.allclose(sorted(end.half), [0.05, 0.1], atol=1e-9)
+
+
+def test_the_walk_to_the_next_box_goes_round_the_box_just_put_down():
+    """stack-boxes eval seed 0 #2: the robot, at the first box it just put down, walked through it to the second."""
+    from oc_drake.evaluation.protocol import build, episode
+    from oc_drake.planning.goals import object_states_from_scene, robot_state_from_scene
+    from oc_drake.planning.routes import object_footprint
+    from oc_drake.planning.task_planner import TaskPlanner
+
+    scene, task = build(episode("stack-boxes", 0, 2))
+    d = scene.to_dict()
+    # The state the log showed at the end of stage 0: box0 at the stack, the robot just behind it.
+    d["robot"]["position"], d["robot"]["yaw"] = [1.242, -0.03], 1.257
+    box0 = next(o for o in d["objects"] if o["name"] == "box0")
+    box0["pose"]["position"] = [1.28, 0.465, box0["pose"]["position"][2]]
+    box0["pose"]["quaternion"] = [0.735, 0.0, 0.0, 0.678]
+    scene = scene_from_dict(d)
+    assert task.stages[1].object == "box1"
+    objects = object_states_from_scene(scene)
+    ref = TaskPlanner(scene, task).plan_stage(1, robot_state_from_scene(scene), objects)
+    f = object_footprint(objects.pose("box0"), np.array(scene.object("box0").half_extents))
+    names = [ref.phase_names[p] for p in ref.phase]
+    walk = [k for k, n in enumerate(names) if n in ("approach", "waypoint")]
+    assert walk
+    # The pelvis keeps the legs' half width off the box all the way (it starts 0.5 m behind it).
+    inside = [k for k in walk if f.contains(ref.pelvis_position[k, :2], 0.1)]
+    assert not inside, f"the walk passes over box0 at frames {inside[:3]}..."
+    # And the plan reaches box1 (the walk ends at its grasp stance).
+    box1 = objects.pose("box1")[:2]
+    assert np.linalg.norm(ref.pelvis_position[walk[-1], :2] - box1) < 0.6
