@@ -267,6 +267,33 @@ def test_push_relocate_succeeds_in_physics_with_the_assisted_executor(seed, tmp_
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("index", [0, 2])
+def test_stack_boxes_succeeds_in_physics_with_the_assisted_executor(index, tmp_path):
+    """Three boxes stacked one on another (eval seed 0); in #2 the walk to the second box used to cross the first, just put down."""
+    from oc_drake.evaluation.protocol import build, episode
+
+    scene, task = build(episode("stack-boxes", 0, index))
+    summary = _assisted_success(scene, task, tmp_path, 0, 600.0)
+    assert summary["stages_complete"] and summary["robot_upright"]
+    log = read_run_log(tmp_path / "log.mcap")
+    heights = sorted(log.objects.poses[-1, log.objects.names.index(f"box{i}"), 2] for i in range(3))
+    assert heights[0] < heights[1] < heights[2]  # one on another
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
+def test_relocate_kick_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path):
+    """Carry the ball to its spot, then kick it into the region."""
+    from oc_drake.tasks.chains import chain_scenario
+
+    scene, task = chain_scenario("relocate-kick", seed)
+    summary = _assisted_success(scene, task, tmp_path, seed, 600.0)
+    assert summary["stages_complete"] and summary["objects_at_rest"]
+    texts = [text for _, text in summary["events"]]
+    assert texts[-1] == "task complete"
+
+
+@pytest.mark.slow
 def test_a_box_on_a_high_table_is_grasped_with_the_hands_raised_over_the_top_and_carried(tmp_path):
     """Carry-box eval seed 9393 episode 4 (a 0.67 m table): the hands used to rise into the table's edge and flip the box."""
     from oc_drake.evaluation.protocol import build, episode
