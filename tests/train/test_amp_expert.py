@@ -136,28 +136,35 @@ def test_a_plan_replayed_from_random_starts_shows_the_windows_with_the_start_sta
     (motion,) = source.expert_motions()
     reference = entry.reference
     assert motion.reference is reference
-    n = 6
-    env = _replay_env(source, source.template, reference, n=n, seed=2)
-    env.reset()
-    starts = env.reference_index.copy()
-    alive = np.ones(n, dtype=bool)
-    for j in range(1, 16):
-        _, _, dones, extras = env.step(torch.zeros(n, 29))
-        alive &= ~dones.numpy()
-        for w in np.flatnonzero(alive):
-            a = int(motion.active_object[starts[w]])
-            frames = reference_amp_frames(reference, motion.object_positions[:, a], 0.5)
-            # frames start + j down to start + j - 9, the slots before the start holding the start's frame
-            rows = np.maximum(starts[w] + j - np.arange(AMP_HISTORY), starts[w])
-            window = extras["amp_obs"][w].numpy().astype(np.float64)
-            np.testing.assert_allclose(window, frames[rows].ravel(), rtol=0.0, atol=1e-6)
-            if j >= AMP_HISTORY - 1 and motion.active_object[starts[w] + j - 9] == a:
-                # an episode that started at the window's oldest frame shows the same
-                np.testing.assert_allclose(window, expert_windows(motion, [starts[w] + j])[0], rtol=0.0, atol=1e-6)
-    assert alive.sum() >= n - 1
+    # Replays of 6 random starts each, every window checked, until one world's object moved over its replay: a
+    # stack-boxes plan walks round the boxes it does not carry, and a third of its frames move the object.
+    moved = 0.0
+    for seed in (2, 3, 4, 5):
+        n = 6
+        env = _replay_env(source, source.template, reference, n=n, seed=seed)
+        env.reset()
+        starts = env.reference_index.copy()
+        alive = np.ones(n, dtype=bool)
+        for j in range(1, 16):
+            _, _, dones, extras = env.step(torch.zeros(n, 29))
+            alive &= ~dones.numpy()
+            for w in np.flatnonzero(alive):
+                a = int(motion.active_object[starts[w]])
+                frames = reference_amp_frames(reference, motion.object_positions[:, a], 0.5)
+                # frames start + j down to start + j - 9, the slots before the start holding the start's frame
+                rows = np.maximum(starts[w] + j - np.arange(AMP_HISTORY), starts[w])
+                window = extras["amp_obs"][w].numpy().astype(np.float64)
+                np.testing.assert_allclose(window, frames[rows].ravel(), rtol=0.0, atol=1e-6)
+                if j >= AMP_HISTORY - 1 and motion.active_object[starts[w] + j - 9] == a:
+                    # an episode that started at the window's oldest frame shows the same
+                    np.testing.assert_allclose(window, expert_windows(motion, [starts[w] + j])[0], rtol=0.0, atol=1e-6)
+        assert alive.sum() >= n - 1
+        box = motion.object_positions[starts[:, None] + np.arange(16), motion.active_object[starts][:, None]]
+        moved = float(np.linalg.norm(box[:, -1] - box[:, 0], axis=-1).max())
+        if moved > 0.01:
+            break
     # the object block is filled, and in some world the object moved over the replay
-    box = motion.object_positions[starts[:, None] + np.arange(16), motion.active_object[starts][:, None]]
-    assert np.linalg.norm(box[:, -1] - box[:, 0], axis=-1).max() > 0.01
+    assert moved > 0.01
     assert np.abs(window[33:36]).max() > 0.1 and window[-1] == 0.5
 
 
