@@ -111,11 +111,7 @@ def test_the_grip_squeezes_only_an_object_between_the_palms() -> None:
 def test_two_palms_side_by_side_on_one_face_are_a_push_not_a_grasp() -> None:
     # push-suitcase seed 0: read as a grasp, the push got the grip's squeeze and the arms were flung off the face.
     controller = AssistedController({"box": 2.0}, {"box": 0.8}, half_extents=BOX_HALF)
-    q = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
-    pose = mass_model().pose(np.array([0.0, 0.0, 0.76]), yaw_quaternion(0.0), q)
-    palms = [pose.tracked_p[1 + h] + pose.tracked_R[1 + h] @ g1.HAND_PALM_POINT[b] for h, b in
-             enumerate((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))]  # fmt: skip
-    between = (palms[0] + palms[1]) / 2
+    between = _palms_midpoint()
     # The box ahead of the palms, its near face at the palms' line: the centre is between them
     # along the line (the test the grasp had alone), the line itself outside the box.
     ahead = controller(_reference((True, True, True, True), (float(between[0]) + 0.16, float(between[1]))), 1)
@@ -135,11 +131,16 @@ def _pushed_reference(start_xy: tuple[float, float], end_xy: tuple[float, float]
     return build_reference(start, [Phase("push", end, (True, True, True, True))], object_names=("box",))
 
 
+def _palms(pelvis_position: np.ndarray, pelvis_quaternion: np.ndarray, joints: np.ndarray) -> np.ndarray:
+    """(2, 3) the left and right palm points of a configuration, world, m."""
+    pose = mass_model().pose(pelvis_position, pelvis_quaternion, joints)
+    return np.array([pose.tracked_p[1 + h] + pose.tracked_R[1 + h] @ g1.HAND_PALM_POINT[b] for h, b in
+                     enumerate((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))])  # fmt: skip
+
+
 def _palms_midpoint() -> np.ndarray:
-    q = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
-    pose = mass_model().pose(np.array([0.0, 0.0, 0.76]), yaw_quaternion(0.0), q)
-    palms = [pose.tracked_p[1 + h] + pose.tracked_R[1 + h] @ g1.HAND_PALM_POINT[b] for h, b in
-             enumerate((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))]  # fmt: skip
+    """The palms' midpoint of the nominal posture standing at the origin."""
+    palms = _palms(np.array([0.0, 0.0, 0.76]), yaw_quaternion(0.0), g1.NOMINAL_POSES[g1.DEFAULT_POSE])
     return (palms[0] + palms[1]) / 2
 
 
@@ -208,7 +209,7 @@ def test_a_push_turns_an_object_back_to_its_planned_heading_by_sharing_it_unequa
     assert np.allclose(even.feedforward, controller(ref, k).feedforward)
     # Turned counter-clockwise (seen from above) while pushed along +x: the left palm (at +y) pushing
     # harder turns it back clockwise, so the left palm's share rises above half; and the reverse.
-    palms = _palms(ref, k)
+    palms = _palms(ref.pelvis_position[k], ref.pelvis_quaternion[k], ref.joint_positions[k])  # type: ignore[attr-defined]
     assert palms[0][1] > palms[1][1]
     ccw = controller.push_split(ref, k, "box", palms, even.push_force, measured(0.01))
     cw = controller.push_split(ref, k, "box", palms, even.push_force, measured(-0.01))
@@ -228,12 +229,6 @@ def test_a_push_turns_an_object_back_to_its_planned_heading_by_sharing_it_unequa
     # Gains 0: always half.
     off = AssistedController({"box": 2.0}, {"box": 0.8}, AssistGains(kp_push_yaw=0.0, kd_push_yaw=0.0), half_extents=BOX_HALF)
     assert off.push_split(ref, k, "box", palms, even.push_force, measured(0.3)) == 0.5
-
-
-def _palms(ref: object, k: int) -> np.ndarray:
-    pose = mass_model().pose(ref.pelvis_position[k], ref.pelvis_quaternion[k], ref.joint_positions[k])  # type: ignore[attr-defined]
-    return np.array([pose.tracked_p[1 + h] + pose.tracked_R[1 + h] @ g1.HAND_PALM_POINT[b] for h, b in
-                     enumerate((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))])  # fmt: skip
 
 
 def test_the_controller_needs_the_extents_of_every_object_it_may_hold() -> None:

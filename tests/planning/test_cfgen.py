@@ -131,9 +131,9 @@ def test_contact_skills_over_random_scenes(skill):
             assert np.linalg.norm(final - start) > 0.3
             slide = dict(_phase_runs(ref))["slide"]
             assert np.all(ref.contacts[slide, 3])  # the sliding foot stays in contact
-            # While the box moves, the pushing (right) foot is off the floor by the stroke's lift (less the sag of the
-            # joints' linear interpolation, up to 5 mm): a sole
-            # that sags onto the floor in physics drags and the stroke barely moves the box (seed 204).
+            # While the box moves, the pushing (right) foot is off the floor by the stroke's lift, less the sag of the
+            # joints' linear interpolation (up to 5 mm): a sole that sags onto the floor in physics drags, and the
+            # stroke barely moves the box (seed 204).
             moving = [
                 k
                 for k in slide

@@ -204,6 +204,13 @@ def test_carry_box_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path
     assert 0.0 < summary["mean_assist_force_N"] < 150.0
 
 
+def _travelled(scene, name: str, out_dir) -> float:  # type: ignore[no-untyped-def]
+    """How far object ``name`` ended, in x and y, from where the scene put it: the last pose of the run log in ``out_dir``, m."""
+    log = read_run_log(out_dir / "log.mcap")
+    end = log.objects.poses[-1, log.objects.names.index(name), :2]
+    return float(np.linalg.norm(end - np.array(scene.object(name).pose.position[:2])))
+
+
 def _assisted_success(scene, task, out_dir, seed: int, max_time_s: float) -> dict:  # type: ignore[no-untyped-def]
     """``run_task`` with the assisted executor; asserts success, showing the figures and events that explain a failure."""
     summary = run_task(scene, task, executor="assisted", out_dir=out_dir, seed=seed, max_time_s=max_time_s, progress=False)
@@ -310,12 +317,9 @@ def test_kick_ball_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path
     """The ball kicked (once or more) into its 0.6 m region, at rest there, the robot upright."""
     scene, task = _task("kick-ball", seed)
     stage = task.stages[0]
-    start = np.array(scene.object(stage.object).pose.position[:2])
     summary = _assisted_success(scene, task, tmp_path, seed, 240.0)
     assert summary["final_object_error_m"] < stage.target.radius and summary["objects_at_rest"]
-    log = read_run_log(tmp_path / "log.mcap")
-    end = log.objects.poses[-1, log.objects.names.index(stage.object), :2]
-    assert np.linalg.norm(end - start) > 1.5  # kicked there, 2 to 4 m from where it lay
+    assert _travelled(scene, stage.object, tmp_path) > 1.5  # kicked there, 2 to 4 m from where it lay
 
 
 @pytest.mark.slow
@@ -324,12 +328,9 @@ def test_slide_box_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path
     """The box pushed along the floor by the lifted right foot, stroke by stroke, into its target radius."""
     scene, task = _task("slide-box", seed)
     stage = task.stages[0]
-    start = np.array(scene.object(stage.object).pose.position[:2])
     summary = _assisted_success(scene, task, tmp_path, seed, 240.0)
     assert summary["final_object_error_m"] < stage.target.radius and summary["robot_upright"]
-    log = read_run_log(tmp_path / "log.mcap")
-    end = log.objects.poses[-1, log.objects.names.index(stage.object), :2]
-    assert np.linalg.norm(end - start) > 0.4  # slid there, 0.5 to 1.2 m from where it lay
+    assert _travelled(scene, stage.object, tmp_path) > 0.4  # slid there, 0.5 to 1.2 m from where it lay
 
 
 @pytest.mark.slow
