@@ -33,7 +33,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from math import sqrt
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,7 +54,7 @@ from oc_drake.spatial import (
 )
 from oc_drake.state import ObjectStates, RobotState
 from oc_drake.statics import center_of_mass_of, mass_model, static_torques
-from oc_drake.timing import PHYSICS_TIME_STEP_S
+from oc_drake.timing import CONTROL_PERIOD_S, PHYSICS_TIME_STEP_S
 
 FloatArray = NDArray[np.float64]
 G = 9.81
@@ -116,6 +116,13 @@ class AssistGains:
             unequally to give it (`push_split`): a suitcase pushed straight turns on its own (its
             floor contact is never even), and an equal split never turns it back. 0 turns it off.
         kd_push_yaw: per rad/s of the object's yaw rate, N m s/rad.
+        palm_rate: while the planned palms close on an object they straddle (`grasp_window`, the
+            hand contacts still off), how fast the arm targets move to put the measured palms where
+            the plan has them, in the face's plane (vertical and along the approach; not along the
+            squeeze): the integral gain of `AssistedController.palm_offsets`, 1/s. In a crouch the
+            arms fell 3 to 9 cm short and low at the grasp, and a box held at or below its centre
+            of mass turned over in the hands as it was lifted (docs/closed_loop.md). 0 turns it off.
+        max_palm_offset: bound on each arm joint's offset, rad.
     """
 
     kp_force: float = 2000.0
@@ -136,6 +143,8 @@ class AssistGains:
     arm_stiffness_scale: float = 3.0
     kp_push_yaw: float = 20.0
     kd_push_yaw: float = 5.0
+    palm_rate: float = 2.5
+    max_palm_offset: float = 0.4
 
     def stiffness(self, error: FloatArray) -> FloatArray:
         """(29,) the extra stiffness's target offset for a joint ``error`` (plan - measured), rad."""
@@ -183,6 +192,14 @@ PUSH_TIP_MARGIN = 0.8
 """The push's force stays below this share of the force that, at the palms' height, tips the object over its leading edge."""
 PUSH_SPLIT_MAX = 0.4
 """The most one palm's share of a push moves from half (`push_split`): each palm keeps at least 0.1 of it."""
+GRASP_WINDOW_REACH_M = 0.12
+"""The planned palms straddle an object (`AssistedController.grasp_window`) only within this of its planned box, m (a pre-grasp stands 7.5 cm off)."""
+PALM_JOINTS = np.array([any(k in n for k in ("shoulder", "elbow")) for n in g1.JOINT_NAMES])
+"""(29,) the joints `AssistedController.palm_offsets` moves: shoulders and elbows (the wrists keep the palms' facing)."""
+PALM_DAMPING = 0.05
+"""Damping of the palms' least-squares step (`palm_offsets`), m: below it the step stays bounded near a singular arm."""
+PALM_OFFSET_DECAY = 0.9
+"""Outside a grasp window the palm offsets shrink by this factor a tick (gone in about half a second)."""
 
 _SOLE_POINTS = sole_points_in_foot()
 
@@ -288,6 +305,18 @@ class AssistedController:
         """
         if not (ref.contacts[k, 0] and ref.contacts[k, 1]):
             return None
+        return self._straddled(ref, k, palms)
+
+    def grasp_window(self, ref: Reference, k: int, palms: FloatArray) -> str | None:
+        """The object the planned palms straddle at frame ``k``, contacts on or not: closing on it, holding it, letting go.
+
+        The same opposite-sides test as `grasped_object`, both palms within `GRASP_WINDOW_REACH_M`
+        of the object's planned box. The window of `palm_offsets`.
+        """
+        return self._straddled(ref, k, palms, reach=GRASP_WINDOW_REACH_M)
+
+    def _straddled(self, ref: Reference, k: int, palms: FloatArray, reach: float | None = None) -> str | None:
+        """The object whose planned box the line through ``palms`` passes through between them (`grasped_object`)."""
         span = palms[1] - palms[0]
         length2 = float(span @ span)
         if length2 < 1e-6:
@@ -302,10 +331,63 @@ class AssistedController:
             d = float(np.linalg.norm(nearest - c))
             if not (0.1 < t < 0.9 and d < best_d):
                 continue
-            local = quat_to_rotation(ref.object_poses[k, i, 3:]).T @ (nearest - c)
-            if np.all(np.abs(local) <= self.half_extents[name]):
-                best, best_d = name, d
+            R = quat_to_rotation(ref.object_poses[k, i, 3:])
+            local = R.T @ (nearest - c)
+            if not np.all(np.abs(local) <= self.half_extents[name]):
+                continue
+            if reach is not None and float(np.max(_box_gaps(palms, c, R, self.half_extents[name]))) > reach:
+                continue
+            best, best_d = name, d
         return best
+
+    def palm_offsets(self, ref: Reference, k: int, robot: RobotState, offsets: FloatArray) -> FloatArray:
+        """(29,) the arm targets' offsets one control tick on: the palms servoed onto the plan's, in a grasp window.
+
+        Inside `grasp_window`, each palm's error (the planned palm, from the plan's configuration,
+        minus the measured one, from the measured configuration: so the error holds what the
+        pelvis's and the legs' shortfall add to the arms') less its part along the line between the
+        planned palms (the squeeze's direction, which the grip's feedforward owns) moves that arm's shoulder and elbow targets
+        (`PALM_JOINTS`) by a damped least-squares step, at ``palm_rate`` per second, each offset
+        clipped to ``max_palm_offset``. Outside a window the offsets shrink by `PALM_OFFSET_DECAY`
+        a tick. Other joints keep 0. Once the plan's hand contacts are on, the offsets hold: the
+        palms are servoed while they close on the object, not while they lift it (servoed through
+        a lift, the loaded arms oscillated and swung a box by 45 degrees).
+
+        Args:
+            ref: the plan's reference.
+            k: the frame of the tick.
+            robot: the measured state.
+            offsets: (29,) the offsets of the tick before, rad.
+        """
+        g = self.gains
+        offsets = np.asarray(offsets, dtype=np.float64)
+        if g.palm_rate == 0.0:
+            return np.zeros(g1.NUM_JOINTS)
+        k = int(np.clip(k, 0, ref.num_frames - 1))
+        planned = self._palms(self._mm.pose(ref.pelvis_position[k], ref.pelvis_quaternion[k], ref.joint_positions[k]))
+        if self.grasp_window(ref, k, planned) is None:
+            return offsets * PALM_OFFSET_DECAY
+        if ref.contacts[k, 0] or ref.contacts[k, 1]:
+            return offsets.copy()  # held: servoing a loaded arm through the lift swung the box by 45 degrees
+        pose = self._mm.pose(robot.base_position, robot.base_quaternion, robot.joint_positions)
+        measured = self._palms(pose)
+        n = planned[1] - planned[0]
+        n /= max(float(np.linalg.norm(n)), 1e-9)
+        out = offsets.copy()
+        for h in (0, 1):
+            e = planned[h] - measured[h]
+            e -= float(e @ n) * n
+            joints = np.flatnonzero(PALM_JOINTS & self._mm.tracked_distal[:, 1 + h])
+            J = np.cross(pose.axes[joints], measured[h] - pose.origins[joints]).T  # (3, J)
+            step = J.T @ np.linalg.solve(J @ J.T + PALM_DAMPING**2 * np.eye(3), e)
+            out[joints] += g.palm_rate * CONTROL_PERIOD_S * step
+        return np.clip(out, -g.max_palm_offset, g.max_palm_offset)
+
+    @staticmethod
+    def _palms(pose: Any) -> FloatArray:
+        """(2, 3) the left and right palm points of ``pose`` (`MassModel.pose`), world, m."""
+        return np.stack([pose.tracked_p[1 + h] + pose.tracked_R[1 + h] @ g1.HAND_PALM_POINT[b] for h, b in
+                         enumerate((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))])  # fmt: skip
 
     def pushed_object(self, ref: Reference, k: int, palms: FloatArray) -> tuple[str | None, FloatArray]:
         """The object both planned palms push at frame ``k`` and the force they put on it together (world, N).
@@ -381,8 +463,7 @@ class AssistedController:
         v_plan = (ref.joint_positions[k1] - q_plan) / dt
         p_plan, quat_plan = ref.pelvis_position[k], ref.pelvis_quaternion[k]
         pose = self._mm.pose(p_plan, quat_plan, q_plan)
-        palms = np.stack([pose.tracked_p[1 + h] + pose.tracked_R[1 + h] @ g1.HAND_PALM_POINT[b] for h, b in
-                          enumerate((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))])  # fmt: skip
+        palms = self._palms(pose)
         forces: list[tuple[int, FloatArray, FloatArray]] = []
         torques: list[tuple[int, FloatArray]] = []
         squeeze = np.zeros(2)

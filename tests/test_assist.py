@@ -10,6 +10,7 @@ import pytest
 
 from oc_drake.assist import (
     ARM_JOINTS,
+    PALM_JOINTS,
     AssistedController,
     AssistGains,
     AssistOutput,
@@ -21,6 +22,7 @@ from oc_drake.assist import (
 from oc_drake.models import g1
 from oc_drake.reference import Keyframe, Phase, build_reference
 from oc_drake.spatial import axis_angle_to_rotation, rotation_to_quat, yaw_quaternion
+from oc_drake.state import RobotState
 from oc_drake.statics import center_of_mass_of, mass_model, static_torques
 
 
@@ -408,3 +410,40 @@ def test_a_foot_the_plan_lifts_at_an_object_carries_no_weight_even_with_its_flag
     # Lifted away from any object (a walk's foot coming down) it keeps its share, as before.
     assert np.abs(leg(0.05, True, np.zeros((0, 7))) - leg(0.05, False, np.zeros((0, 7)))).max() > 5.0
     assert FOOT_SUPPORT_MAX_HEIGHT_M < 0.05
+
+
+def _robot(pelvis_position: np.ndarray, joints: np.ndarray) -> RobotState:
+    """A robot standing still at ``pelvis_position`` (yaw 0) with ``joints``."""
+    return RobotState(pelvis_position, yaw_quaternion(0.0), np.zeros(3), np.zeros(3), joints, np.zeros(g1.NUM_JOINTS))
+
+
+def test_the_palms_are_servoed_onto_the_plan_in_the_face_plane_while_they_close_on_an_object() -> None:
+    # In a crouch the arms fell 3 to 9 cm short and low at the grasp (stack-boxes seed 0 #1): the
+    # box, held at its centre of mass, turned over in the hands as it was lifted.
+    controller = AssistedController({"box": 2.0}, {"box": 0.8}, half_extents=BOX_HALF)
+    q = g1.NOMINAL_POSES[g1.DEFAULT_POSE]
+    pelvis = np.array([0.0, 0.0, 0.76])
+    between = _palms_midpoint()
+    closing = _reference((False, False, True, True), (float(between[0]), float(between[1])))
+    planned = _palms(pelvis, yaw_quaternion(0.0), q)
+    # The measured robot 5 cm lower and 3 cm back: a kinematic arm that reaches its targets.
+    low = pelvis + np.array([-0.03, 0.0, -0.05])
+    offsets = np.zeros(g1.NUM_JOINTS)
+    for _ in range(100):  # 2 s of ticks
+        offsets = controller.palm_offsets(closing, 1, _robot(low, q + offsets), offsets)
+    error = planned - _palms(low, yaw_quaternion(0.0), q + offsets)
+    n = (planned[1] - planned[0]) / np.linalg.norm(planned[1] - planned[0])
+    in_face = error - (error @ n)[:, None] * n
+    assert np.max(np.linalg.norm(in_face, axis=1)) < 0.005  # from 5.8 cm
+    assert np.all(offsets[~PALM_JOINTS] == 0.0)  # wrists, waist and legs untouched
+    assert np.max(np.abs(offsets)) <= controller.gains.max_palm_offset
+    # Held (contacts on), the offsets stay; away from any object they fade; off, they are 0.
+    held = _reference((True, True, True, True), (float(between[0]), float(between[1])))
+    assert np.array_equal(controller.palm_offsets(held, 1, _robot(low, q), offsets), offsets)
+    away = _reference((False, False, True, True), (float(between[0]), 2.0))
+    faded = offsets
+    for _ in range(50):
+        faded = controller.palm_offsets(away, 1, _robot(low, q), faded)
+    assert np.max(np.abs(faded)) < 0.01 * np.max(np.abs(offsets))
+    off = AssistedController({"box": 2.0}, {"box": 0.8}, AssistGains(palm_rate=0.0), half_extents=BOX_HALF)
+    assert np.all(off.palm_offsets(closing, 1, _robot(low, q), offsets) == 0.0)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -90,6 +91,7 @@ class AssistedExecutor(AssistServo):
         initial = np.concatenate([np.asarray(initial_positions, dtype=float), np.zeros(g1.NUM_JOINTS)])
         self._desired = self.DeclareDiscreteState(BasicVector(initial))
         self._targets = self.DeclareDiscreteState(BasicVector(initial[: g1.NUM_JOINTS]))
+        self._palm_offsets = self.DeclareDiscreteState(g1.NUM_JOINTS)
         self.DeclarePeriodicDiscreteUpdateEvent(CONTROL_PERIOD_S, 0.0, self._Update)
         self.DeclarePeriodicDiscreteUpdateEvent(PHYSICS_TIME_STEP_S, 0.0, self._UpdateServo)
         self.desired_state_output = self.DeclareStateOutputPort("desired_state", self._desired)
@@ -104,9 +106,20 @@ class AssistedExecutor(AssistServo):
         objects = expect(self.objects_input.Eval(context), ObjectStates, "objects")
         return self.controller(plan.reference, plan.frame(control_tick(context.get_time())), objects)
 
+    def palm_offsets(self, context: Context) -> np.ndarray:
+        """(29,) the arm targets' offsets that servo the palms in a grasp (`AssistedController.palm_offsets`), rad."""
+        return np.array(context.get_discrete_state(self._palm_offsets).get_value())
+
     @timed_callback
     def _Update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
-        cmd = self.command(context)
+        plan = expect(self.plan_input.Eval(context), Plan, "plan")
+        objects = expect(self.objects_input.Eval(context), ObjectStates, "objects")
+        k = plan.frame(control_tick(context.get_time()))
+        cmd = self.controller(plan.reference, k, objects)
+        state, _ = self._ServoInputs(context, self.plant_state_input, self.body_poses_input)
+        offsets = self.controller.palm_offsets(plan.reference, k, state, self.palm_offsets(context))
+        discrete_state.get_mutable_vector(self._palm_offsets).SetFromVector(offsets)
+        cmd = replace(cmd, joint_targets=cmd.joint_targets + offsets)
         servo = ServoCommand.from_command(cmd, context.get_time())
         discrete_state.get_mutable_vector(self._command).SetFromVector(servo.to_vector())
         discrete_state.get_mutable_vector(self._targets).SetFromVector(cmd.joint_targets)

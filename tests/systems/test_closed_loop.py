@@ -288,6 +288,42 @@ def test_stack_boxes_succeeds_in_physics_with_the_assisted_executor(index, tmp_p
 
 
 @pytest.mark.slow
+def test_a_box_grasped_in_a_deep_crouch_is_held_above_its_centre_and_lifted_without_turning_over(tmp_path):
+    """Stack-boxes eval seed 0 #1, the second box (0.25 m high, on the floor): in the crouch the palms closed 3 to 9 cm
+    short and low, at its centre of mass, and it turned over (89 degrees) in the first 0.3 s of the lift. The palms are
+    now servoed onto the plan while they close (`AssistedController.palm_offsets`)."""
+    from oc_drake.contact_flow import ContactFlow
+    from oc_drake.evaluation.protocol import build, episode
+    from oc_drake.kinematics import ForwardKinematics
+    from oc_drake.models import g1
+    from oc_drake.spatial import quat_to_rotation
+
+    scene, task = build(episode("stack-boxes", 0, 1))
+    run_task(scene, task, executor="assisted", out_dir=tmp_path, seed=0, max_time_s=115.0, progress=False)
+    log = read_run_log(tmp_path / "log.mcap")
+    o, j = log.objects, log.objects.names.index("box1")
+    flags = np.array([ContactFlow.from_vector(v).contacts[0, :2].all() for v in log.contact_flow.values])
+    rest = o.poses[0, j, 2]
+    lifted = np.flatnonzero(flags & (o.poses[:, j, 2] > rest + 0.03))
+    assert lifted.size, "box1 was never lifted"
+    start = lifted[0]
+    # Where the palms hold it as it leaves the floor, in its own frame (planned: 5.5 cm above the centre, centred).
+    fk = ForwardKinematics((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))
+    r = log.robot
+    p, R = fk(r.base_position[start], r.base_quaternion[start], r.joint_positions[start])
+    palms = np.array([p[h] + R[h] @ g1.HAND_PALM_POINT[b] for h, b in enumerate((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))])
+    R_box = quat_to_rotation(o.poses[start, j, 3:])
+    local = (palms - o.poses[start, j, :3]) @ R_box
+    assert np.all(local[:, 2] > 0.03), local  # before: -3.2 and -0.5 cm
+    # Its largest turn over the next second (the lift swings a box held above its centre by 40 to 50 degrees).
+    turns = [
+        np.degrees(np.arccos(np.clip((np.trace(R_box.T @ quat_to_rotation(o.poses[i, j, 3:])) - 1) / 2, -1, 1)))
+        for i in range(start, min(start + 50, len(o.time)))
+    ]
+    assert max(turns) < 70.0, max(turns)  # before: 123
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
 def test_relocate_kick_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path):
     """Carry the ball to its spot, then kick it into the region."""
