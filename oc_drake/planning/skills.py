@@ -110,6 +110,8 @@ STANCE_PROP_MARGIN_M = SUPPORT_CLEARANCE - 0.01
 """A grasp stance closer than this to a static prop's footprint is blocked (`SkillPhases.grasp_anchor`), m.
 
 Just under `SUPPORT_CLEARANCE`, so the stance in front of the table an object stands on is not blocked."""
+PALM_OBSTACLE_MARGIN_M = g1.HAND_SPHERE_RADIUS + 0.02
+"""A grasp whose palm point (closed or at the pre-grasp) comes closer than this to another movable object's footprint is blocked, m (`SkillPhases.grasp_anchor`)."""
 PLACE_AGAIN_MAX_DISTANCE = 0.25
 """A box held low over its support is put down again (`SkillPhases.replace_held`) when it would land at most this far off its target, m."""
 PLACE_AGAIN_CLEARANCE = 0.02
@@ -134,7 +136,8 @@ class SkillPhases:
         config: the planner switches (face choice) and step limits.
         keyframes: the keyframe builder the phases' postures come from.
         obstacles: more footprints the walks go around (the movable objects a plan does not move,
-            `routes.object_footprint`); the stances do not avoid them.
+            `routes.object_footprint`); the stances do not avoid them, and a grasp keeps its palms out of
+            them where one of its approaches can (`grasp_anchor`).
     """
 
     def __init__(
@@ -144,7 +147,8 @@ class SkillPhases:
         self.config = config
         self.keyframes = keyframes
         self._footprints = prop_footprints(scene)
-        self._route_footprints = [*self._footprints, *obstacles]
+        self._obstacles = list(obstacles)
+        self._route_footprints = [*self._footprints, *self._obstacles]
 
     # ------------------------------------------------------------------------------------------
     # Walks
@@ -229,10 +233,22 @@ class SkillPhases:
             replace(a, stance=clear_of_support(a.stance, a.approach, obj.position, support))
             for a in grasp_anchors(obj, robot_xy, skill=skill)
         ]
-        for anchor in candidates:
-            if not any(f.contains(anchor.stance, STANCE_PROP_MARGIN_M) for f in self._footprints):
+        clear = [a for a in candidates if not any(f.contains(a.stance, STANCE_PROP_MARGIN_M) for f in self._footprints)]
+        for anchor in clear:
+            if self._palms_clear(anchor):
                 return anchor
-        return candidates[0]
+        return clear[0] if clear else candidates[0]
+
+    def _palms_clear(self, anchor: HandAnchor) -> bool:
+        """Whether the palms, closed and at the pre-grasp, stay `PALM_OBSTACLE_MARGIN_M` out of every obstacle's footprint.
+
+        On stack-boxes seed 1 #0 a box knocked off the stack lay 0.35 m from the one to be grasped,
+        the left palm's pre-grasp inside it: the hand struck it at every try, a monitor replan every
+        8 s, until the stall give-up.
+        """
+        pre = anchor.offset(PRE_GRASP_CLEARANCE)
+        palms = (anchor.left_palm, anchor.right_palm, pre.left_palm, pre.right_palm)
+        return not any(f.contains(p[:2], PALM_OBSTACLE_MARGIN_M) for f in self._obstacles for p in palms)
 
     def carry(self, start: Keyframe, obj: ObjectGeometry, goal: Goal) -> list[Phase]:
         """carry-box, relocate-ball: approach, crouch_grasp, lift, then `transport_and_place`."""

@@ -513,6 +513,33 @@ def test_a_box_fallen_beside_a_table_is_grasped_from_the_side_away_from_the_tabl
     assert min(_pelvis_outside(ref, k, footprint) for k in range(ref.num_frames)) > 0.1
 
 
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_a_box_beside_another_is_grasped_with_the_palms_clear_of_it(side):
+    # Seen on stack-boxes eval seed 1 #0: a box knocked off the stack lay beside the one to be grasped, the
+    # left palm's pre-grasp inside it; the hand struck it at every try until the stall give-up.
+    from oc_drake.planning.anchors import PRE_GRASP_CLEARANCE
+    from oc_drake.planning.routes import Footprint
+
+    scene = scene_from_dict(
+        {
+            "robot": {"position": [0.0, 0.0], "yaw": 0.0},
+            "objects": [
+                {"name": "box", "kind": "box", "size": [0.3, 0.3, 0.25], "pose": {"position": [1.2, 0.0, 0.125]}},
+                {"name": "other", "kind": "box", "size": [0.3, 0.3, 0.25], "pose": {"position": [1.2, side * 0.36, 0.125]}},
+            ],
+        }
+    )
+    ref = _plan_scene(scene, Goal("carry-box", "box", np.array([-1.0, 0.0])))
+    other = Footprint(np.array([1.2, side * 0.36]), 0.0, np.array([0.15, 0.15]))
+    grasp = dict(_phase_runs(ref))["crouch_grasp"]
+    # Approached from the robot's side the palms would close on the faces toward and away from the other box.
+    for k in range(grasp[0], grasp[-1] + 1):
+        for palm in _palms(ref, k):
+            assert not other.contains(palm[:2], g1.HAND_SPHERE_RADIUS), (k, palm)
+    closed = _palms(ref, grasp[-1])
+    assert abs(closed[0, 0] - closed[1, 0]) > 0.3 - 2 * PRE_GRASP_CLEARANCE  # across x: approached along y
+
+
 @pytest.mark.parametrize("seed", [0, 3])
 def test_a_kick_swings_through_the_ball_at_speed_and_the_plan_rolls_the_ball_to_the_goal(seed):
     from oc_drake.planning.skills import KICK_DECELERATION, KICK_SPEED_GAIN, kick_speed
