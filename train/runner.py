@@ -272,6 +272,20 @@ def _finite(value: Any) -> Any:
     return value
 
 
+class TrainingInterrupted(Exception):  # noqa: N818  (not an error: the user stopped it)
+    """A run stopped by Ctrl-C (SIGINT); ``latest.pt`` holds its state, for ``--resume``.
+
+    Attributes:
+        iteration: the last iteration completed.
+        checkpoint: the checkpoint written, or ``None`` without an output folder.
+    """
+
+    def __init__(self, iteration: int, checkpoint: Path | None) -> None:
+        super().__init__(f"interrupted after iteration {iteration}")
+        self.iteration = iteration
+        self.checkpoint = checkpoint
+
+
 class Runner:
     """Build everything for one config and train.
 
@@ -510,7 +524,11 @@ class Runner:
         self.env.set_assist_scale(self.assist.scale if fractions is None else fractions * self.assist.scale)
 
     def train(self) -> Path | None:
-        """Run up to ``cfg.max_iterations``; the last checkpoint written (rank 0), else None."""
+        """Run up to ``cfg.max_iterations``; the last checkpoint written (rank 0), else None.
+
+        Raises:
+            TrainingInterrupted: on ``KeyboardInterrupt`` (Ctrl-C, SIGINT), after ``latest.pt`` is saved.
+        """
         from tqdm import tqdm
 
         writer = None
@@ -589,6 +607,12 @@ class Runner:
                     last = self.out_dir / f"model_{self.iteration}.pt"
                     self.save(last)
                     self.save(self.out_dir / "latest.pt")
+        except KeyboardInterrupt:
+            # Ctrl-C (or SIGINT from a job runner): keep what was learned since the last save. The
+            # weights may carry part of the interrupted iteration's update; the counter does not.
+            if self.out_dir is not None and self.dist.is_main:
+                self.save(self.out_dir / "latest.pt")
+            raise TrainingInterrupted(self.iteration, self.out_dir / "latest.pt" if self.out_dir is not None else None) from None
         finally:
             bar.close()
             if metrics is not None:

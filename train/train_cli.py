@@ -88,16 +88,29 @@ def resolve(argv: Sequence[str]) -> tuple[TrainConfig, Path, Path | None]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Train as the command line says; 0 when the run completed, 2 on a usage or config error."""
+    """Train as the command line says; 0 when the run completed, 2 on a usage or config error, 130 on Ctrl-C (``latest.pt`` saved)."""
     try:
         cfg, out, resume = resolve(sys.argv[1:] if argv is None else argv)
-        from train.runner import Runner
+    except OcDrakeError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    from train.runner import Runner, TrainingInterrupted
 
+    try:
         runner = Runner(cfg, out_dir=out, resume=resume)
         last = runner.train()
     except OcDrakeError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    except TrainingInterrupted as stop:
+        if stop.checkpoint is not None:
+            print(
+                f"interrupted after iteration {stop.iteration}; saved {stop.checkpoint} (go on with --resume {stop.checkpoint})",
+                file=sys.stderr,
+            )
+        else:
+            print(f"interrupted after iteration {stop.iteration} (no --out: nothing saved)", file=sys.stderr)
+        return 130
     if runner.dist.is_main:
         print(f"trained to iteration {runner.iteration}: {last if last is not None else out}")
     return 0

@@ -113,6 +113,31 @@ def test_resuming_from_an_earlier_checkpoint_rewrites_the_rows_after_it(tmp_path
     assert [row["iteration"] for row in rows(tmp_path)] == [1, 2, 3]
 
 
+def test_ctrl_c_saves_the_last_completed_iteration_and_the_cli_exits_130(tmp_path, monkeypatch, capsys):
+    from train.runner import TrainingInterrupted
+
+    runner = Runner(replace(tiny(), max_iterations=10, save_interval=100), out_dir=tmp_path)
+    update, calls = runner._update, []
+
+    def interrupted_on_the_third():
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return update()
+
+    monkeypatch.setattr(runner, "_update", interrupted_on_the_third)
+    with pytest.raises(TrainingInterrupted) as stop:
+        runner.train()
+    assert stop.value.iteration == 2 and stop.value.checkpoint == tmp_path / "latest.pt"
+    assert torch.load(tmp_path / "latest.pt", weights_only=True)["iteration"] == 2  # saved although no save was due
+    assert [row["iteration"] for row in rows(tmp_path)] == [1, 2]
+    # The command line says so and where to go on from, and exits 130 (no traceback).
+    monkeypatch.setattr(Runner, "train", lambda self: (_ for _ in ()).throw(TrainingInterrupted(7, tmp_path / "latest.pt")))
+    assert main(["--config", "smoke", "--out", str(tmp_path / "cli"), "--max-iterations", "1", *SMALL_FLAGS]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted after iteration 7" in err and f"--resume {tmp_path / 'latest.pt'}" in err
+
+
 def test_cli_trains_resumes_from_the_checkpoint_config_and_reports_errors(tmp_path, capsys):
     assert main(["--config", "smoke", "--out", str(tmp_path), "--max-iterations", "1", *SMALL_FLAGS]) == 0
     assert main(["--resume", str(tmp_path / "latest.pt"), "--max-iterations", "2"]) == 0
