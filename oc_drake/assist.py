@@ -386,8 +386,7 @@ class AssistedController:
     @staticmethod
     def _palms(pose: Any) -> FloatArray:
         """(2, 3) the left and right palm points of ``pose`` (`MassModel.pose`), world, m."""
-        return np.stack([pose.tracked_p[1 + h] + pose.tracked_R[1 + h] @ g1.HAND_PALM_POINT[b] for h, b in
-                         enumerate((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))])  # fmt: skip
+        return g1.palm_points(pose.tracked_p[1:3], pose.tracked_R[1:3])
 
     def pushed_object(self, ref: Reference, k: int, palms: FloatArray) -> tuple[str | None, FloatArray]:
         """The object both planned palms push at frame ``k`` and the force they put on it together (world, N).

@@ -136,8 +136,7 @@ def _pushed_reference(start_xy: tuple[float, float], end_xy: tuple[float, float]
 def _palms(pelvis_position: np.ndarray, pelvis_quaternion: np.ndarray, joints: np.ndarray) -> np.ndarray:
     """(2, 3) the left and right palm points of a configuration, world, m."""
     pose = mass_model().pose(pelvis_position, pelvis_quaternion, joints)
-    return np.array([pose.tracked_p[1 + h] + pose.tracked_R[1 + h] @ g1.HAND_PALM_POINT[b] for h, b in
-                     enumerate((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))])  # fmt: skip
+    return g1.palm_points(pose.tracked_p[1:3], pose.tracked_R[1:3])
 
 
 def _palms_midpoint() -> np.ndarray:

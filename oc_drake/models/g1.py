@@ -226,6 +226,17 @@ HAND_PALM_POINT: dict[str, FloatArray] = {
 HAND_SPHERE_RADIUS: float = 0.035
 
 
+def palm_points(hand_positions: FloatArray, hand_rotations: FloatArray) -> FloatArray:
+    """(2, 3) the left and right palm points (`HAND_PALM_POINT`) from the two rubber hands' frames, world, m.
+
+    Args:
+        hand_positions: (2, 3) the left and right rubber hands' origins (forward kinematics rows), m.
+        hand_rotations: (2, 3, 3) their rotations.
+    """
+    return np.stack([hand_positions[h] + hand_rotations[h] @ HAND_PALM_POINT[b] for h, b in
+                     enumerate((LEFT_HAND_BODY, RIGHT_HAND_BODY))])  # fmt: skip
+
+
 @functools.cache
 def example_robot_data_share() -> Path:
     """The installed ``share/example-robot-data`` folder (the ``package://example-robot-data`` root)."""

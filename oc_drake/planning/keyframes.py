@@ -80,7 +80,8 @@ class KeyframeBuilder:
     def palms(self, kf: Keyframe) -> tuple[FloatArray, FloatArray]:
         """The (3,) left and right palm points of ``kf``, m."""
         p, R = self.hands_fk(kf.pelvis_position, kf.pelvis_quaternion, kf.joint_positions)
-        return p[0] + R[0] @ g1.HAND_PALM_POINT[g1.LEFT_HAND_BODY], p[1] + R[1] @ g1.HAND_PALM_POINT[g1.RIGHT_HAND_BODY]
+        left, right = g1.palm_points(p, R)
+        return left, right
 
     def tangents(self, kf: Keyframe) -> FloatArray:
         """(2, 3) world directions of the hands' palm tangents in ``kf``, made perpendicular to the palms' normals."""

@@ -429,7 +429,7 @@ class SkillPhases:
     def gripping(self, robot: RobotState, obj: ObjectGeometry) -> bool:
         """Whether the palms stand at the object's faces, one on each side (touching them, or pressed in)."""
         p, R = self.keyframes.hands_fk(robot.base_position, robot.base_quaternion, robot.joint_positions)
-        palms = [p[h] + R[h] @ g1.HAND_PALM_POINT[b] for h, b in enumerate((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))]
+        palms = g1.palm_points(p, R)
         local = np.array([obj.rotation.T @ (palm - obj.position) for palm in palms])  # (2, 3) in the box frame
         axis = int(np.argmax(np.abs(local[0, :2] - local[1, :2])))  # the box axis across the palms
         span = abs(float(local[0, axis] - local[1, axis]))

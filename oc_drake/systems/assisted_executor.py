@@ -101,10 +101,15 @@ class AssistedExecutor(AssistServo):
         self._DeclareWrenchOutput()
 
     def command(self, context: Context) -> AssistCommand:
-        """The command for the plan in ``context`` at its time (what the next 50 Hz update stores)."""
+        """The command for the plan in ``context`` at its time (the next 50 Hz update stores it with the palm offsets added)."""
+        plan, objects, k = self._inputs(context)
+        return self.controller(plan.reference, k, objects)
+
+    def _inputs(self, context: Context) -> tuple[Plan, ObjectStates, int]:
+        """The plan, the objects' states and the plan's frame at the context's tick."""
         plan = expect(self.plan_input.Eval(context), Plan, "plan")
         objects = expect(self.objects_input.Eval(context), ObjectStates, "objects")
-        return self.controller(plan.reference, plan.frame(control_tick(context.get_time())), objects)
+        return plan, objects, plan.frame(control_tick(context.get_time()))
 
     def palm_offsets(self, context: Context) -> np.ndarray:
         """(29,) the arm targets' offsets that servo the palms in a grasp (`AssistedController.palm_offsets`), rad."""
@@ -112,9 +117,7 @@ class AssistedExecutor(AssistServo):
 
     @timed_callback
     def _Update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
-        plan = expect(self.plan_input.Eval(context), Plan, "plan")
-        objects = expect(self.objects_input.Eval(context), ObjectStates, "objects")
-        k = plan.frame(control_tick(context.get_time()))
+        plan, objects, k = self._inputs(context)
         cmd = self.controller(plan.reference, k, objects)
         state, _ = self._ServoInputs(context, self.plant_state_input, self.body_poses_input)
         offsets = self.controller.palm_offsets(plan.reference, k, state, self.palm_offsets(context))

@@ -47,7 +47,7 @@ def _phase_runs(ref: Reference) -> list[tuple[str, np.ndarray]]:
 
 def _palms(ref: Reference, k: int) -> np.ndarray:
     p, R = HANDS(ref.pelvis_position[k], ref.pelvis_quaternion[k], ref.joint_positions[k])
-    return np.array([p[0] + R[0] @ g1.HAND_PALM_POINT[g1.LEFT_HAND_BODY], p[1] + R[1] @ g1.HAND_PALM_POINT[g1.RIGHT_HAND_BODY]])
+    return g1.palm_points(p, R)
 
 
 def _check_common(ref: Reference, skill: str) -> None:

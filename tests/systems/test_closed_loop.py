@@ -248,8 +248,6 @@ def test_push_suitcase_succeeds_in_physics_with_the_assisted_executor(seed, tmp_
 @pytest.mark.parametrize("seed", [0, 1])
 def test_push_stack_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path):
     """The chaining task: push the suitcase to its region, then carry the small box onto it."""
-    from oc_drake.tasks.chains import chain_scenario
-
     scene, task = chain_scenario("push-stack", seed)
     summary = _assisted_success(scene, task, tmp_path, seed, 400.0)
     assert summary["stages_complete"]
@@ -262,8 +260,6 @@ def test_push_stack_succeeds_in_physics_with_the_assisted_executor(seed, tmp_pat
 @pytest.mark.parametrize("seed", [0, 1])
 def test_push_relocate_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path):
     """Push the box into its area, then put the ball onto it; the ball stays on the box's top (seed 1 rolled off before)."""
-    from oc_drake.tasks.chains import chain_scenario
-
     scene, task = chain_scenario("push-relocate", seed)
     summary = _assisted_success(scene, task, tmp_path, seed, 400.0)
     assert summary["stages_complete"] and summary["objects_at_rest"]
@@ -311,7 +307,7 @@ def test_a_box_grasped_in_a_deep_crouch_is_held_above_its_centre_and_lifted_with
     fk = ForwardKinematics((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))
     r = log.robot
     p, R = fk(r.base_position[start], r.base_quaternion[start], r.joint_positions[start])
-    palms = np.array([p[h] + R[h] @ g1.HAND_PALM_POINT[b] for h, b in enumerate((g1.LEFT_HAND_BODY, g1.RIGHT_HAND_BODY))])
+    palms = g1.palm_points(p, R)
     R_box = quat_to_rotation(o.poses[start, j, 3:])
     local = (palms - o.poses[start, j, :3]) @ R_box
     assert np.all(local[:, 2] > 0.03), local  # before: -3.2 and -0.5 cm
@@ -327,8 +323,6 @@ def test_a_box_grasped_in_a_deep_crouch_is_held_above_its_centre_and_lifted_with
 @pytest.mark.parametrize("seed", [0, 1])
 def test_relocate_kick_succeeds_in_physics_with_the_assisted_executor(seed, tmp_path):
     """Carry the ball to its spot, then kick it into the region."""
-    from oc_drake.tasks.chains import chain_scenario
-
     scene, task = chain_scenario("relocate-kick", seed)
     summary = _assisted_success(scene, task, tmp_path, seed, 600.0)
     assert summary["stages_complete"] and summary["objects_at_rest"]
